@@ -1,0 +1,1 @@
+"""Benchmark applications: train, evaluate, report, params, perf."""

@@ -1,0 +1,1 @@
+"""Data pipelines: raw source → prepared dataset → parts → sphere map → hierarchy → samplers."""

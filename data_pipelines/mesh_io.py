@@ -1,0 +1,173 @@
+"""Mesh and array I/O with fixed conventions and atomic writes.
+
+Conventions (libigl style): ``V`` is (#V, 3) float64, ``F`` is (#F, 3) int64, 0-based.
+Meshes are read without any processing: vertex order and face order are kept exactly, because
+every downstream array is indexed by template vertex id.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+import shutil
+import tempfile
+from pathlib import Path
+from typing import Iterator
+
+import numpy as np
+
+from data_pipelines.errors import UserError
+
+MESH_SUFFIXES = (".ply", ".obj", ".off", ".stl")
+
+
+def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
+    """Read a triangle mesh (.ply/.obj/.off/.stl) → (V float64 (n,3), F int64 (m,3)).
+
+    Raises ``UserError`` naming the file when it is missing, unreadable, not triangular,
+    empty, has out-of-range face indices, or non-finite coordinates.
+    """
+    import trimesh
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: mesh file not found")
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise UserError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {', '.join(MESH_SUFFIXES)})")
+    try:
+        mesh = trimesh.load(path, process=False, maintain_order=True, force="mesh")
+    except Exception as exc:  # trimesh raises many types on corrupt files
+        raise UserError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
+    V = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=np.float64)
+    F = np.asarray(getattr(mesh, "faces", np.empty((0, 3))), dtype=np.int64)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
+        raise UserError(f"{path}: field 'vertex' is empty or not (n, 3)")
+    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise UserError(f"{path}: field 'face' is empty or not triangular")
+    check_mesh_arrays(V, F, str(path))
+    return np.ascontiguousarray(V), np.ascontiguousarray(F)
+
+
+def check_mesh_arrays(V: np.ndarray, F: np.ndarray, where: str) -> None:
+    """Validate finite vertices and in-range face indices; ``where`` names the source in errors."""
+    bad = ~np.isfinite(V).all(axis=1)
+    if bad.any():
+        raise UserError(f"{where}: field 'vertex' has {int(bad.sum())} non-finite (NaN/Inf) rows, first at {int(np.flatnonzero(bad)[0])}")
+    if F.min() < 0 or F.max() >= len(V):
+        raise UserError(f"{where}: field 'face' indexes vertex {int(F.max() if F.max() >= len(V) else F.min())} outside 0..{len(V) - 1}")
+
+
+def write_ply(path: str | os.PathLike, V: np.ndarray, F: np.ndarray) -> None:
+    """Write a binary PLY atomically, keeping vertex and face order (float64 vertices)."""
+    path = Path(path)
+    header = (
+        "ply\nformat binary_little_endian 1.0\n"
+        f"element vertex {len(V)}\nproperty double x\nproperty double y\nproperty double z\n"
+        f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n"
+    ).encode("ascii")
+    faces = np.empty(len(F), dtype=[("n", "u1"), ("idx", "<i4", (3,))])
+    faces["n"] = 3
+    faces["idx"] = np.asarray(F, dtype=np.int64)
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            fh.write(header)
+            fh.write(np.ascontiguousarray(V, dtype="<f8").tobytes())
+            fh.write(faces.tobytes())
+
+
+@contextlib.contextmanager
+def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
+    """Yield a temporary sibling path; on success rename it onto ``path`` (atomic on POSIX).
+
+    On any exception the temporary file is removed and ``path`` is left untouched.
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    os.close(fd)
+    tmp = Path(tmp)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+@contextlib.contextmanager
+def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, overwrite: bool = False) -> Iterator[Path]:
+    """Build a directory under a temporary sibling name, then rename it to ``path``.
+
+    ``path`` must not exist, or be an empty directory (``allow_existing_empty``), unless
+    ``overwrite`` is set, in which case an existing directory is replaced only after the new one
+    is complete. On failure nothing is left behind.
+    """
+    path = Path(path)
+    if path.exists():
+        if not path.is_dir():
+            raise UserError(f"{path}: output exists and is not a directory")
+        if any(path.iterdir()) and not overwrite:
+            raise UserError(f"{path}: output directory exists and is not empty (remove it or choose another)")
+    path.parent.mkdir(parents=True, exist_ok=True)
+    if not os.access(path.parent, os.W_OK):
+        raise UserError(f"{path.parent}: output folder is not writable")
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    try:
+        yield tmp
+        if path.exists():
+            old = path.with_name(f".{path.name}.old")
+            shutil.rmtree(old, ignore_errors=True)
+            os.replace(path, old)
+            os.replace(tmp, path)
+            shutil.rmtree(old, ignore_errors=True)
+        else:
+            os.replace(tmp, path)
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+
+
+def save_npy(path: str | os.PathLike, array: np.ndarray) -> None:
+    """``np.save`` atomically."""
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.save(fh, array)
+
+
+def save_json(path: str | os.PathLike, obj) -> None:
+    """Write JSON atomically (sorted keys, indent 2, trailing newline)."""
+    with atomic_path(path) as tmp:
+        tmp.write_text(json.dumps(obj, indent=2, sort_keys=True, default=_json_default) + "\n")
+
+
+def _json_default(o):
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    if isinstance(o, Path):
+        return str(o)
+    raise TypeError(f"not JSON serialisable: {type(o).__name__}")
+
+
+def sha256_file(path: str | os.PathLike, chunk: int = 1 << 20) -> str:
+    """Hex SHA-256 of a file's bytes."""
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        while block := fh.read(chunk):
+            h.update(block)
+    return h.hexdigest()
+
+
+def sha256_arrays(*arrays: np.ndarray) -> str:
+    """Hex SHA-256 over arrays' dtype, shape and bytes (cache keys for derived geometry)."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(str(a.dtype).encode())
+        h.update(str(a.shape).encode())
+        h.update(a.tobytes())
+    return h.hexdigest()

@@ -1,0 +1,1 @@
+"""Learned and non-learned mesh representation methods (one module a file)."""
