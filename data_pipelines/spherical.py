@@ -1,0 +1,432 @@
+"""Spherical conformal map of a closed genus-0 mesh, Möbius centring and map quality (SPEC §3.3).
+
+Pipeline (all float64):
+
+1. Choi, Lam & Lui, "FLASH: Fast landmark aligned spherical harmonic parameterization for genus-0
+   closed brain surfaces" (SIAM J. Imaging Sci. 2015), linear method: a "big triangle" is mapped to a
+   similar planar triangle, the cotangent Laplace equation is solved for the other vertices (SPD
+   after eliminating the 3 fixed vertices; SuperLU), inverse stereographic projection, a dilation
+   z ↦ λz balancing the big triangle against the southernmost face, then the south-pole step: fix
+   the ~10 % vertices nearest the south pole and solve the linear Beltrami system (Lui et al.) with
+   the Beltrami coefficient of (south-pole chart → surface), which makes the northern region conformal.
+2. Möbius centring (Baden, Crane & Kazhdan, "Möbius registration", SGP 2018): Gauss–Newton on the
+   mass-weighted centre of face directions until |C| < 1e-10; masses = original 3-D face areas
+   (only the given ``mass_faces``, i.e. without hole-fill faces).
+3. Validation (finite, unit rows, no face with det(s_i, s_j, s_k) ≤ 0 in face order); on failure
+   other big triangles (large and regular faces) are tried, then conformalized mean curvature flow
+   (Kazhdan, Solomon & Ben-Chen, SGP 2012: frozen cotangent stiffness, lumped mass updated each
+   step, 100 steps of δ = 0.1, radial projection) + centring.
+   Small parts (≤ ``compare_below`` vertices) also run cMCF and keep the map with the lower mean
+   angle error: on coarse, nearly round meshes Choi's map is markedly worse (notes §2.2).
+
+Orientation convention: every face has det(s_i, s_j, s_k) > 0 in the input's face order, whatever
+the input's global orientation (an inward-oriented input gives the mirror image).
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+
+import igl
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+__all__ = ["SphereMap", "spherical_map", "theta_phi", "map_quality", "mobius_centre", "choi_map",
+           "cmcf_map", "face_dets", "big_triangle_candidates"]
+
+
+@dataclass
+class SphereMap:
+    """Result of ``spherical_map``: unit vectors per vertex and how they were obtained."""
+
+    sphere: np.ndarray                 # (n,3) float64 unit vectors
+    method: str                        # e.g. "choi+centre", "cmcf+centre"
+    seconds: float                     # wall time of spherical_map
+    info: dict = field(default_factory=dict)
+
+
+# ----------------------------------------------------------------------------------------------
+# small geometry helpers
+
+def face_dets(S: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """det(s_i, s_j, s_k) per face, evaluated as ((s_j−s_i)×(s_k−s_i))·(s_i+s_j+s_k)/3 (less round-off)."""
+    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+    return np.einsum("ij,ij->i", np.cross(b - a, c - a), (a + b + c) / 3.0)
+
+
+def _face_areas(X: np.ndarray, F: np.ndarray) -> np.ndarray:
+    a, b, c = X[F[:, 0]], X[F[:, 1]], X[F[:, 2]]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+def _corner_angles(X: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """(m,3) interior angles (radians) at F[:,k], via atan2(|u×v|, u·v) (accurate for slivers)."""
+    out = np.empty((len(F), 3))
+    for k in range(3):
+        p = X[F[:, k]]
+        u = X[F[:, (k + 1) % 3]] - p
+        v = X[F[:, (k + 2) % 3]] - p
+        out[:, k] = np.arctan2(np.linalg.norm(np.cross(u, v), axis=1), np.einsum("ij,ij->i", u, v))
+    return out
+
+
+def _normalize(X: np.ndarray) -> np.ndarray:
+    return X / np.linalg.norm(X, axis=-1, keepdims=True)
+
+
+def _inv_stereo_north(z: np.ndarray) -> np.ndarray:
+    """Inverse stereographic projection from the north pole: z=0 → south pole, ∞ → north pole."""
+    r2 = (z * np.conj(z)).real
+    return np.stack([2 * z.real, 2 * z.imag, r2 - 1.0], 1) / (1.0 + r2)[:, None]
+
+
+def _inv_stereo_south(w: np.ndarray) -> np.ndarray:
+    """Inverse of the projection from the south pole w = (x + iy)/(1 + z): w=0 → north pole."""
+    r2 = (w * np.conj(w)).real
+    return np.stack([2 * w.real, 2 * w.imag, 1.0 - r2], 1) / (1.0 + r2)[:, None]
+
+
+def _solve_spd_block(K: sp.spmatrix, fixed: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """Solve K x = 0 on the free rows with x[fixed] = values (K: positive semi-definite stiffness).
+
+    ``values`` (k, c) real; returns x (n, c). The free block is SPD; factored once with SuperLU.
+    """
+    n = K.shape[0]
+    free = np.ones(n, dtype=bool)
+    free[fixed] = False
+    K = K.tocsr()
+    Kff = K[free][:, free].tocsc()
+    rhs = -(K[free][:, fixed] @ values)
+    lu = spla.splu(Kff, permc_spec="COLAMD", options={"SymmetricMode": True})
+    x = np.empty((n, values.shape[1]))
+    x[fixed] = values
+    x[free] = lu.solve(np.ascontiguousarray(rhs))
+    return x
+
+
+# ----------------------------------------------------------------------------------------------
+# Choi–Lam–Lui linear spherical conformal map
+
+def big_triangle_candidates(V: np.ndarray, F: np.ndarray, k: int = 4) -> list[int]:
+    """Big-triangle face ids to try, best first.
+
+    First the most regular face (irregularity r = Σ|l_i/s − 1/3|, first minimum, as in Choi's code);
+    then, because that face can be tiny on coarse meshes (notes §1.1), the most regular faces among the
+    10 % largest, and the largest face.
+    """
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    L = np.stack([np.linalg.norm(b - c, axis=1), np.linalg.norm(c - a, axis=1), np.linalg.norm(a - b, axis=1)], 1)
+    s = L.sum(1, keepdims=True)
+    r = np.abs(L / s - 1.0 / 3.0).sum(1)
+    area = _face_areas(V, F)
+    out = [int(np.argmin(r))]
+    nbig = max(1, int(np.ceil(0.1 * len(F))))
+    big = np.argsort(-area, kind="stable")[:nbig]
+    for f in big[np.argsort(r[big], kind="stable")][:k]:
+        if int(f) not in out:
+            out.append(int(f))
+    if int(big[0]) not in out:
+        out.append(int(big[0]))
+    return out
+
+
+def beltrami_coefficient(P: np.ndarray, X: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Per-face Beltrami coefficient of the piecewise-linear map plane P (complex) → surface X (3-D).
+
+    μ = (E − G + 2iF)/(E + G + 2√(EG − F²)) from the first fundamental form of X over (u, v).
+    """
+    q = np.stack([P.real, P.imag], -1)[F]              # (m,3,2)
+    x = X[F]                                           # (m,3,3)
+    D = ((q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1])
+         - (q[:, 1, 1] - q[:, 0, 1]) * (q[:, 2, 0] - q[:, 0, 0]))
+    Xu = np.zeros((len(F), 3))
+    Xv = np.zeros((len(F), 3))
+    for i in range(3):
+        j, k = (i + 1) % 3, (i + 2) % 3
+        e = q[:, k] - q[:, j]                          # edge opposite i; ∇φ_i = perp(e)/D, perp(x,y)=(−y,x)
+        Xu += x[:, i] * (-e[:, 1] / D)[:, None]
+        Xv += x[:, i] * (e[:, 0] / D)[:, None]
+    E = (Xu * Xu).sum(1)
+    G = (Xv * Xv).sum(1)
+    Fm = (Xu * Xv).sum(1)
+    return (E - G + 2j * Fm) / (E + G + 2.0 * np.sqrt(np.maximum(E * G - Fm * Fm, 0.0)))
+
+
+def _lbs_stiffness(P: np.ndarray, F: np.ndarray, mu: np.ndarray) -> sp.csr_matrix:
+    """P1 stiffness of div(A∇u) with A from μ (Lui et al.'s linear Beltrami solver); μ ≡ 0 → cot Laplacian."""
+    q = np.stack([P.real, P.imag], -1)[F]
+    D = ((q[:, 1, 0] - q[:, 0, 0]) * (q[:, 2, 1] - q[:, 0, 1])
+         - (q[:, 1, 1] - q[:, 0, 1]) * (q[:, 2, 0] - q[:, 0, 0]))
+    area = 0.5 * np.abs(D)
+    rho, tau = mu.real, mu.imag
+    s = 1.0 / (1.0 - np.abs(mu) ** 2)
+    a11 = s * ((1 - rho) ** 2 + tau ** 2)
+    a12 = s * (-2 * tau)
+    a22 = s * ((1 + rho) ** 2 + tau ** 2)
+    r = np.empty((len(F), 3, 2))
+    for i in range(3):
+        e = q[:, (i + 2) % 3] - q[:, (i + 1) % 3]
+        r[:, i, 0] = -e[:, 1]
+        r[:, i, 1] = e[:, 0]
+    rows, cols, vals = [], [], []
+    for i in range(3):
+        for j in range(3):
+            v = (r[:, i, 0] * (a11 * r[:, j, 0] + a12 * r[:, j, 1])
+                 + r[:, i, 1] * (a12 * r[:, j, 0] + a22 * r[:, j, 1])) / (4 * area)
+            rows.append(F[:, i]); cols.append(F[:, j]); vals.append(v)
+    n = int(F.max()) + 1
+    return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
+
+
+def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None = None,
+             south_fraction: float = 0.1) -> np.ndarray:
+    """Choi–Lam–Lui linear spherical conformal map with ``big_face`` as the big triangle.
+
+    ``L``: optional precomputed cotangent Laplacian (igl.cotmatrix, negative semi-definite).
+    Returns (n,3) unit vectors (may contain NaN or flips: validate).
+    """
+    n = len(V)
+    if L is None:
+        L = igl.cotmatrix(V, F)
+    p = F[big_face]
+    a = V[p[1]] - V[p[0]]
+    b = V[p[2]] - V[p[0]]
+    aa = a @ a
+    x3 = (a @ b) / aa
+    y3 = np.linalg.norm(np.cross(a, b)) / aa
+    vals = np.array([[0.0, 0.0], [1.0, 0.0], [x3, y3]])
+    # north step: harmonic map into the triangle (−L is the positive stiffness)
+    xy = _solve_spd_block(-L, p, vals)
+    z = xy[:, 0] + 1j * xy[:, 1]
+    z = z - z.mean()
+    # balance the big triangle against the southernmost face (dilation z ↦ λz)
+    sumabs = np.abs(z)[F].sum(1)
+    sumabs[big_face] = np.inf
+    f_in = int(np.argmin(sumabs))
+    zb = z[p]
+    n_side = np.mean(np.abs(zb - np.roll(zb, 1)))
+    w_in = 1.0 / np.conj(z[F[f_in]])                  # projection of S from the south pole = 1/conj(z)
+    s_side = np.mean(np.abs(w_in - np.roll(w_in, 1)))
+    z = z * np.sqrt(s_side / n_side)
+    S = _inv_stereo_north(z)
+    # south-pole step: quasi-conformal correction of the northern region
+    order = np.argsort(S[:, 2], kind="stable")
+    for frac in (south_fraction, min(0.5, 5 * south_fraction)):
+        nfix = max(int(round(n * frac)), 3)
+        fixed = order[:nfix]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            P = 1.0 / np.conj(z)
+            mu = beltrami_coefficient(P, V, F)
+            K = _lbs_stiffness(P, F, mu)
+            g = _solve_spd_block(K, fixed, np.stack([P[fixed].real, P[fixed].imag], 1))
+        g = g[:, 0] + 1j * g[:, 1]
+        if np.isfinite(g).all():
+            return _inv_stereo_south(g)
+    return S
+
+
+# ----------------------------------------------------------------------------------------------
+# conformalized mean curvature flow
+
+def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1) -> np.ndarray:
+    """Conformalized MCF (Kazhdan et al. 2012) then radial projection; returns (n,3) unit vectors.
+
+    Stiffness frozen at the (centred, unit-area) input; lumped (barycentric) mass updated each step;
+    each step solves (M_t + δ L₀) x = M_t x_t, then re-centres and re-scales to unit area.
+    """
+    X = V - V.mean(0)
+    X = X / np.sqrt(_face_areas(X, F).sum())
+    L0 = -igl.cotmatrix(X, F)
+    n = len(X)
+    for _ in range(steps):
+        A = _face_areas(X, F)
+        m = np.bincount(F.ravel(), weights=np.repeat(A / 3.0, 3), minlength=n)
+        lhs = (sp.diags(m) + delta * L0).tocsc()
+        X = spla.splu(lhs, options={"SymmetricMode": True}).solve(m[:, None] * X)
+        A = _face_areas(X, F)
+        ctr = (A[:, None] * X[F].mean(1)).sum(0) / A.sum()
+        X = (X - ctr) / np.sqrt(A.sum())
+        if not np.isfinite(X).all():
+            break
+    return _normalize(X)
+
+
+# ----------------------------------------------------------------------------------------------
+# Möbius centring
+
+def mobius_centre(S: np.ndarray, F: np.ndarray, mass: np.ndarray, tol: float = 1e-10,
+                  max_iter: int = 100) -> tuple[np.ndarray, dict]:
+    """Möbius-centre a spherical map so Σ m_T normalise(s_i+s_j+s_k) = 0 (Baden et al. 2018).
+
+    Gauss–Newton: D = 2 Σ m_T (I − c_T c_Tᵀ), step a = −D⁻¹C (a point of the unit ball, shortened to
+    |a| ≤ tanh 2 and halved until |C| decreases), applied as p ↦ (1−|a|²)(p+a)/|p+a|² + a, which maps
+    the unit sphere to itself preserving orientation.
+    """
+    m = np.asarray(mass, dtype=np.float64)
+    m = m / m.sum()
+
+    def centre(X):
+        c = _normalize(X[F].sum(1))
+        return c, m @ c
+
+    def apply(X, a):
+        pa = X + a
+        Y = (1.0 - a @ a) * pa / (pa * pa).sum(1, keepdims=True) + a
+        return _normalize(Y)
+
+    c, C = centre(S)
+    it = 0
+    for it in range(1, max_iter + 1):
+        nC = np.linalg.norm(C)
+        if nC < tol:
+            break
+        D = 2.0 * (np.eye(3) * m.sum() - np.einsum("t,ti,tj->ij", m, c, c))
+        sigma = -np.linalg.solve(D, C)
+        ns = np.linalg.norm(sigma)
+        a = sigma / ns * np.tanh(min(ns, 2.0)) if ns > 0.5 else sigma
+        for _ in range(40):
+            Y = apply(S, a)
+            c2, C2 = centre(Y)
+            if np.isfinite(C2).all() and np.linalg.norm(C2) < nC:
+                break
+            a = 0.5 * a
+        else:
+            break
+        S, c, C = Y, c2, C2
+    return S, {"centre_iterations": it, "centroid_norm": float(np.linalg.norm(C))}
+
+
+# ----------------------------------------------------------------------------------------------
+# quality
+
+def theta_phi(sphere: np.ndarray) -> np.ndarray:
+    """Paper Eq. 2: θ̂ = atan2(√(x²+y²), z)/π ∈ [0,1], φ̂ = atan2(y, x)/(2π) + 0.5 ∈ [0,1]."""
+    s = np.asarray(sphere, dtype=np.float64)
+    th = np.arctan2(np.hypot(s[:, 0], s[:, 1]), s[:, 2]) / np.pi
+    ph = np.arctan2(s[:, 1], s[:, 0]) / (2 * np.pi) + 0.5
+    return np.stack([th, ph], 1)
+
+
+def map_quality(V: np.ndarray, F: np.ndarray, sphere: np.ndarray) -> dict:
+    """Statistics of a map mesh (V, F) → sphere over the faces F (SPEC §3.3).
+
+    Angles: per corner |mesh angle − chordal sphere-triangle angle| in degrees. Areas: std of
+    log((A_sphere/ΣA_sphere)/(A_mesh/ΣA_mesh)) over faces with finite values (chordal sphere areas).
+    ``min_relative_area`` = min chordal area / (4π/#faces). ``centroid_norm`` = |Σ m_T c_T| with
+    m_T the normalised mesh face areas and c_T the normalised face directions (0 after centring).
+    """
+    V = np.asarray(V, dtype=np.float64)
+    F = np.asarray(F, dtype=np.int64)
+    S = np.asarray(sphere, dtype=np.float64)
+    finite = bool(np.isfinite(S).all())
+    det = face_dets(S, F)
+    flipped = ~(det > 0)
+    As = _face_areas(S, F)
+    Am = _face_areas(V, F)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        d = np.degrees(np.abs(_corner_angles(S, F) - _corner_angles(V, F))).ravel()
+        r = np.log((As / As.sum()) / (Am / Am.sum()))
+        c = _normalize(S[F].sum(1))
+        centroid = np.linalg.norm((Am / Am.sum()) @ c)
+    d = d[np.isfinite(d)]
+    rf = r[np.isfinite(r)]
+    a, b, cc = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+    geo = 2.0 * np.arctan2(np.abs(det), 1.0 + (a * b).sum(1) + (b * cc).sum(1) + (cc * a).sum(1))
+    return {
+        "faces": int(len(F)),
+        "finite": finite,
+        "flips": int(flipped.sum()),
+        "flipped_area_fraction": float(As[flipped].sum() / As.sum()) if As.sum() > 0 else 1.0,
+        "angle_error_mean": float(d.mean()) if len(d) else float("nan"),
+        "angle_error_median": float(np.median(d)) if len(d) else float("nan"),
+        "angle_error_p99": float(np.percentile(d, 99)) if len(d) else float("nan"),
+        "angle_error_std": float(d.std()) if len(d) else float("nan"),
+        "log_area_std": float(rf.std()) if len(rf) else float("nan"),
+        "log_area_abs_mean": float(np.abs(rf).mean()) if len(rf) else float("nan"),
+        "log_area_nonfinite": int(len(r) - len(rf)),
+        "min_relative_area": float(As.min() / (4 * np.pi / len(F))),
+        "centroid_norm": float(centroid),
+        "unit_norm_error": float(np.abs(np.linalg.norm(S, axis=1) - 1.0).max()) if finite else float("inf"),
+        "geodesic_area_fraction": float(geo.sum() / (4 * np.pi)),
+    }
+
+
+# ----------------------------------------------------------------------------------------------
+# driver
+
+def _orient(S: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """Make det > 0 the majority in face order (negation = reflection through the origin)."""
+    return -S if np.sum(np.sign(face_dets(S, F))) < 0 else S
+
+
+def _valid(S: np.ndarray, F: np.ndarray) -> bool:
+    return bool(np.isfinite(S).all()) and bool((face_dets(S, F) > 0).all())
+
+
+def _angle_error(V, F, S) -> float:
+    return float(np.degrees(np.abs(_corner_angles(S, F) - _corner_angles(V, F))).mean())
+
+
+def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool = True,
+                  compare_below: int = 2000, max_triangles: int = 6) -> SphereMap:
+    """Map a closed genus-0 mesh to the unit sphere; see the module docstring.
+
+    ``mass_faces``: faces used for the centring masses and for choosing between candidate maps
+    (an int k = the first k faces, a boolean mask or an index array; default all faces).
+    ``method``: "auto" (Choi, retries, cMCF fallback; cMCF also compared on small meshes),
+    "choi" (Choi with retries, cMCF only as fallback) or "cmcf".
+    """
+    t0 = time.perf_counter()
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    if method not in ("auto", "choi", "cmcf"):
+        raise ValueError(f"method must be auto, choi or cmcf, got {method!r}")
+    if mass_faces is None:
+        mf = np.arange(len(F))
+    elif np.isscalar(mass_faces):
+        mf = np.arange(int(mass_faces))
+    else:
+        mf = np.asarray(mass_faces)
+        mf = np.flatnonzero(mf) if mf.dtype == np.bool_ else mf.astype(np.int64)
+    mass = _face_areas(V, F[mf])
+    Fm = F[mf]
+
+    def finish(S):
+        S = _orient(S, F)
+        info = {}
+        if centre and np.isfinite(S).all():
+            Sc, info = mobius_centre(S, Fm, mass)
+            if _valid(Sc, F) or not _valid(S, F):
+                S = Sc
+            else:
+                info["centre_rejected"] = True
+        return S, info
+
+    attempts = []
+    results = []
+    if method in ("auto", "choi"):
+        L = igl.cotmatrix(V, F)
+        for f in big_triangle_candidates(V, F)[:max_triangles]:
+            with np.errstate(all="ignore"):
+                S = choi_map(V, F, f, L)
+            S, info = finish(S)
+            ok = _valid(S, F)
+            attempts.append({"method": "choi", "big_face": f, "ok": ok})
+            if ok:
+                results.append(("choi+centre" if centre else "choi", S, dict(info, big_face=f)))
+                break
+    if method == "cmcf" or not results or (method == "auto" and len(V) <= compare_below):
+        with np.errstate(all="ignore"):
+            S = cmcf_map(V, F)
+        S, info = finish(S)
+        ok = _valid(S, F)
+        attempts.append({"method": "cmcf", "ok": ok})
+        if ok or not results:
+            results.append(("cmcf+centre" if centre else "cmcf", S, info))
+    valid = [r for r in results if _valid(r[1], F)]
+    pool = valid or results
+    best = min(pool, key=lambda r: _angle_error(V, Fm, r[1]) if np.isfinite(r[1]).all() else np.inf)
+    name, S, info = best
+    info = dict(info, attempts=attempts)
+    return SphereMap(sphere=S, method=name, seconds=time.perf_counter() - t0, info=info)
