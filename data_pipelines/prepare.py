@@ -1,0 +1,223 @@
+"""Entry point: build a prepared dataset (SPEC §2.3).
+
+    python -m data_pipelines.prepare dataset=<name> [dataset.size=<size>] [dataset.root=...]
+
+Composes ``conf/config.yaml``; writes ``cfg.paths.prepared`` (relative to the working directory)
+atomically: the folder is built in a temporary sibling and renamed at the end, so an interrupted
+or failed run leaves nothing half-written. Identical inputs give byte-identical files. The Hydra
+run writes no outputs/, .hydra/ or log files (overrides are added in ``main``).
+"""
+from __future__ import annotations
+
+import re
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from data_pipelines import mesh_io
+from data_pipelines.errors import UserError, report_user_errors
+from data_pipelines.prepared import FORMAT_VERSION, MANIFEST, SPLIT_NAMES, _jsonable, save_npz_deterministic
+from data_pipelines.sources import MeshSource, open_source, rel_path, require
+from data_pipelines.splits import NOTES, make_splits
+
+CHUNK_BYTES = 64 << 20
+KINDS = ("face", "body")
+
+
+class RunningStats:
+    """Per-vertex, per-coordinate mean / population std, float64, merged chunk by chunk (Chan et al.)."""
+
+    def __init__(self, shape):
+        self.n = 0
+        self.mean = np.zeros(shape, dtype=np.float64)
+        self.m2 = np.zeros(shape, dtype=np.float64)
+
+    def update(self, x: np.ndarray) -> None:
+        x = np.asarray(x, dtype=np.float64)
+        nb = len(x)
+        if nb == 0:
+            return
+        mb = x.mean(axis=0)
+        m2b = ((x - mb) ** 2).sum(axis=0)
+        n = self.n + nb
+        delta = mb - self.mean
+        self.mean = self.mean + delta * (nb / n)
+        self.m2 = self.m2 + m2b + delta ** 2 * (self.n * nb / n)
+        self.n = n
+
+    def result(self) -> tuple[np.ndarray, np.ndarray, int]:
+        std = np.sqrt(self.m2 / max(self.n, 1))
+        zero = std == 0
+        std[zero] = 1.0
+        return self.mean.astype(np.float32), std.astype(np.float32), int(zero.sum())
+
+
+def select_parts(labels, names: list[str], parts) -> tuple[np.ndarray | None, list[str]]:
+    """Apply ``dataset.parts``: keep the labels when they already have that many parts, or merge
+    hands into arms and feet into legs (10 → 6 body parts). Labels are renumbered 0..P-1 in the
+    order of their old values."""
+    if labels is None or parts is None:
+        return labels, names
+    parts = int(parts)
+    used = [int(u) for u in np.unique(labels)]
+    if len(used) != parts:
+        target = {}
+        lower = {i: names[i].lower() for i in used}
+        for i in used:
+            for small, big in (("hand", "arm"), ("foot", "leg")):
+                if small in re.split(r"[_\-\s]+", lower[i]):
+                    want = lower[i].replace(small, big)
+                    hits = [j for j in used if lower[j] == want]
+                    if hits:
+                        target[i] = hits[0]
+        merged = np.asarray(labels).copy()
+        for i, j in target.items():
+            merged[labels == i] = j
+        used = [int(u) for u in np.unique(merged)]
+        if len(used) != parts:
+            raise UserError(f"dataset.parts={parts}: the labels define {len(np.unique(labels))} parts "
+                            f"({', '.join(names[i] for i in np.unique(labels))}) and cannot be merged into {parts}")
+        labels = merged
+    remap = np.full(max(used) + 1, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return remap[labels].astype(np.int64), [names[i] for i in used]
+
+
+def _config_dict(ds) -> dict:
+    from omegaconf import OmegaConf
+
+    try:
+        return OmegaConf.to_container(ds, resolve=True, throw_on_missing=False)
+    except Exception:
+        return OmegaConf.to_container(ds, resolve=False)
+
+
+def write_split(path: Path, source: MeshSource, indices: np.ndarray, stats: RunningStats | None) -> None:
+    """Stream meshes ``indices`` into a float32 (n, V, 3) .npy via ``open_memmap``, chunk by chunk."""
+    n_v = source.n_vertices
+    chunk = max(1, CHUNK_BYTES // (n_v * 3 * 4))
+    arr = np.lib.format.open_memmap(path, mode="w+", dtype="<f4", shape=(len(indices), n_v, 3))
+    try:
+        for a in range(0, len(indices), chunk):
+            block = source.read(indices[a:a + chunk])
+            arr[a:a + len(block)] = block
+            if stats is not None:
+                stats.update(block)
+        arr.flush()
+    finally:
+        del arr
+
+
+def prepare(cfg) -> Path:
+    """Build the prepared dataset described by ``cfg`` (composed ``conf/config.yaml``) → its folder."""
+    t0 = time.perf_counter()
+    ds = cfg.dataset
+    name, size, kind = str(require(ds, "name")), str(require(ds, "size")), str(require(ds, "kind"))
+    source_kind = str(require(ds, "source"))
+    if kind not in KINDS:
+        raise UserError(f"dataset.kind={kind!r}: unknown kind (use face or body)")
+    if source_kind != "synthetic" and size != "full":
+        raise UserError(f"dataset.size={size!r}: real datasets ({source_kind}) only come in size 'full'")
+    nominal = int(require(ds, "nominal_vertices"))
+    try:
+        out = Path(str(cfg.paths.prepared))
+    except Exception as exc:
+        raise UserError(f"paths.prepared: cannot resolve ({exc})") from None
+
+    source = open_source(ds)
+    try:
+        labels, part_names = select_parts(source.labels, source.part_names, ds.get("parts"))
+        mesh_io.check_mesh_arrays(source.template_V, source.F, f"{source.name} template")
+        splits = make_splits(source, ds)
+        with mesh_io.atomic_dir(out, overwrite=True) as tmp:
+            stats = RunningStats((source.n_vertices, 3))
+            for s in SPLIT_NAMES:
+                write_split(tmp / f"{s}.npy", source, splits[s], stats if s == "train" else None)
+            mean, std, n_zero = stats.result()
+            save_npz_deterministic(tmp / "stats.npz", mean=mean, std=std)
+            mesh_io.write_ply(tmp / "template.ply", source.template_V, source.F)
+            if labels is not None:
+                mesh_io.save_npy(tmp / "labels.npy", np.asarray(labels, dtype=np.int64))
+            files = {p.name: mesh_io.sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file() and not p.name.startswith(".")}
+            manifest = build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal)
+            mesh_io.save_json(tmp / MANIFEST, manifest)
+    finally:
+        source.close()
+    dt = time.perf_counter() - t0
+    print(f"prepared {rel_path(out)}: train {len(splits['train'])}, val {len(splits['val'])}, "
+          f"test {len(splits['test'])} meshes of {source.n_vertices} vertices ({dt:.1f} s)")
+    return out
+
+
+def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal) -> dict:
+    ds = cfg.dataset
+    method = str(ds.get("split"))
+    split_info = {
+        "method": method,
+        "note": NOTES.get(method, ""),
+        "val": str(ds.get("val")),
+        "val_size": int(ds.get("val_size", 100)),
+        "seed": int(ds.get("seed", 0)),
+        "test_fraction": float(ds.get("test_fraction", 0.1)),
+        "run_length": int(ds.get("run_length", 10)),
+        "test_expression": None if ds.get("test_expression") is None else str(ds.get("test_expression")),
+        "ours": method in ("runs", "sequences"),
+    }
+    return _jsonable({
+        "format_version": FORMAT_VERSION,
+        "name": source.name if source.name == str(ds.name) else str(ds.name),
+        "size": str(ds.size),
+        "kind": str(ds.kind),
+        "source": str(ds.source),
+        "nominal_vertices": int(nominal),
+        "vertices": source.n_vertices,
+        "faces": int(len(source.F)),
+        "labelled": labels is not None,
+        "parts": ds.get("parts"),
+        "part_names": part_names if labels is not None else [],
+        "folder": rel_path(out),
+        "dataset": _config_dict(ds),
+        "provenance": source.provenance(),
+        "template": source.template_note,
+        "split": split_info,
+        "sizes": {s: int(len(splits[s])) for s in SPLIT_NAMES},
+        "sequence_names": list(source.sequence_names),
+        "splits": {s: {"ids": [source.ids[i] for i in splits[s].tolist()],
+                       "index": splits[s].tolist()} for s in SPLIT_NAMES},
+        "stats": {"over": "train.npy (training split minus validation)", "dtype": "float32 (computed in float64)",
+                  "std": "population (ddof=0)", "std_zero_set_to_one": int(n_zero)},
+        "files": files,
+    })
+
+
+_HYDRA_OVERRIDES = (
+    ("hydra.output_subdir", "hydra.output_subdir=null"),
+    ("hydra.run.dir", "hydra.run.dir=."),
+    ("hydra/job_logging", "hydra/job_logging=disabled"),
+    ("hydra/hydra_logging", "hydra/hydra_logging=disabled"),
+)
+
+
+def _hydra_main():
+    import hydra
+
+    @hydra.main(config_path="../conf", config_name="config", version_base=None)
+    def run(cfg):
+        report_user_errors(prepare)(cfg)
+
+    return run
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = list(sys.argv[1:] if argv is None else argv)
+    for key, override in _HYDRA_OVERRIDES:
+        if not any(a.lstrip("+~").startswith(key) for a in args):
+            args.append(override)
+    sys.argv = [sys.argv[0]] + args
+    _hydra_main()()
+
+
+if __name__ == "__main__":
+    main()
