@@ -229,11 +229,12 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
 # ----------------------------------------------------------------------------------------------
 # conformalized mean curvature flow
 
-def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1) -> np.ndarray:
+def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1, tol: float = 1e-5) -> np.ndarray:
     """Conformalized MCF (Kazhdan et al. 2012) then radial projection; returns (n,3) unit vectors.
 
     Stiffness frozen at the (centred, unit-area) input; lumped (barycentric) mass updated each step;
-    each step solves (M_t + δ L₀) x = M_t x_t, then re-centres and re-scales to unit area.
+    each step solves (M_t + δ L₀) x = M_t x_t, then re-centres and re-scales to unit area. Stops
+    early once no vertex moves more than ``tol`` (unit-area scale) in a step (0 = always ``steps``).
     """
     X = V - V.mean(0)
     X = X / np.sqrt(_face_areas(X, F).sum())
@@ -243,11 +244,12 @@ def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1)
         A = _face_areas(X, F)
         m = np.bincount(F.ravel(), weights=np.repeat(A / 3.0, 3), minlength=n)
         lhs = (sp.diags(m) + delta * L0).tocsc()
-        X = spla.splu(lhs, options={"SymmetricMode": True}).solve(m[:, None] * X)
-        A = _face_areas(X, F)
-        ctr = (A[:, None] * X[F].mean(1)).sum(0) / A.sum()
-        X = (X - ctr) / np.sqrt(A.sum())
-        if not np.isfinite(X).all():
+        Y = spla.splu(lhs, options={"SymmetricMode": True}).solve(m[:, None] * X)
+        A = _face_areas(Y, F)
+        ctr = (A[:, None] * Y[F].mean(1)).sum(0) / A.sum()
+        Y = (Y - ctr) / np.sqrt(A.sum())
+        X, change = Y, np.abs(Y - X).max()
+        if not np.isfinite(X).all() or change < tol:
             break
     return _normalize(X)
 
@@ -392,41 +394,44 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
     mass = _face_areas(V, F[mf])
     Fm = F[mf]
 
-    def finish(S):
+    def finish(S, name):
+        """Orient, centre, validate; returns (name, S, info, valid, centred)."""
         S = _orient(S, F)
         info = {}
         if centre and np.isfinite(S).all():
             Sc, info = mobius_centre(S, Fm, mass)
-            if _valid(Sc, F) or not _valid(S, F):
-                S = Sc
-            else:
-                info["centre_rejected"] = True
-        return S, info
+            if _valid(Sc, F) and info["centroid_norm"] < 1e-8:
+                return (name + "+centre", Sc, info, True, True)
+            info["centre_rejected"] = True
+        return (name, S, info, _valid(S, F), not centre)
 
-    attempts = []
-    results = []
+    def good(r):
+        return r[3] and r[4]
+
+    attempts, results = [], []
     if method in ("auto", "choi"):
         L = igl.cotmatrix(V, F)
         for f in big_triangle_candidates(V, F)[:max_triangles]:
             with np.errstate(all="ignore"):
-                S = choi_map(V, F, f, L)
-            S, info = finish(S)
-            ok = _valid(S, F)
-            attempts.append({"method": "choi", "big_face": f, "ok": ok})
-            if ok:
-                results.append(("choi+centre" if centre else "choi", S, dict(info, big_face=f)))
+                r = finish(choi_map(V, F, f, L), "choi")
+            r[2]["big_face"] = f
+            attempts.append({"method": "choi", "big_face": f, "valid": r[3], "centred": r[4]})
+            results.append(r)
+            if good(r):
                 break
-    if method == "cmcf" or not results or (method == "auto" and len(V) <= compare_below):
-        with np.errstate(all="ignore"):
-            S = cmcf_map(V, F)
-        S, info = finish(S)
-        ok = _valid(S, F)
-        attempts.append({"method": "cmcf", "ok": ok})
-        if ok or not results:
-            results.append(("cmcf+centre" if centre else "cmcf", S, info))
-    valid = [r for r in results if _valid(r[1], F)]
-    pool = valid or results
-    best = min(pool, key=lambda r: _angle_error(V, Fm, r[1]) if np.isfinite(r[1]).all() else np.inf)
-    name, S, info = best
+    if method == "cmcf" or not any(good(r) for r in results) or (method == "auto" and len(V) <= compare_below):
+        for tol in (1e-5, 0.0):   # early-stopped flow first, the full 100 steps if that is not valid
+            with np.errstate(all="ignore"):
+                r = finish(cmcf_map(V, F, tol=tol), "cmcf")
+            attempts.append({"method": "cmcf", "tol": tol, "valid": r[3], "centred": r[4]})
+            results.append(r)
+            if good(r):
+                break
+
+    def rank(r):
+        err = _angle_error(V, Fm, r[1]) if np.isfinite(r[1]).all() else np.inf
+        return (not r[3], not r[4], err)
+
+    name, S, info, _, _ = min(results, key=rank)
     info = dict(info, attempts=attempts)
     return SphereMap(sphere=S, method=name, seconds=time.perf_counter() - t0, info=info)
