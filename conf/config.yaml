@@ -1,13 +1,64 @@
 # Root config shared by every entry point (prepare, train, evaluate, report, params).
 # Groups mirror the code: dataset/ (data_pipelines), method/ (methods), task/, profile/.
+# _self_ comes first so that the profile (applied last) can override train/params/eval/dataset.size.
 defaults:
-  - dataset: synth_face
   - _self_
+  - dataset: synth_face
+  - method: sis
+  - task: reconstruction
+  - profile: quick
 
 seed: 2
+# Multi-seed: seeds=[2,3,4] runs each seed into <run dir>/seed<k>/ and reports mean + 95 % CI.
+seeds: null
+# Output folder of train/evaluate; null = Hydra's run dir (hydra.run.dir) or the cwd outside Hydra.
+out_dir: null
+# Set by the profile; copied into metrics.json as "profile".
+profile_name: custom
 
 paths:
   data: data
   prepared: ${paths.data}/prepared/${dataset.name}-${dataset.size}
   sphere: ${paths.data}/sphere/${dataset.name}-${dataset.size}
   hierarchy: ${paths.data}/hierarchy/${dataset.name}-${dataset.size}
+
+# SPEC §5 (the paper's values; profiles shorten epochs).
+train:
+  epochs: 200
+  batch_size: 64
+  lr: 1.0e-3
+  lr_decay: 0.98          # StepLR gamma, step 1 epoch
+  weight_decay: 5.0e-5    # not on parameters the method lists in no_weight_decay()
+  laplacian: uniform_l1   # uniform_l1 | combinatorial_l2 | off
+  laplacian_weight: 0.05  # γ
+  device: auto            # auto = cuda if available else cpu
+  deterministic: true
+  threads: null           # torch.set_num_threads; null = torch default
+  steps_per_epoch: null   # cap on optimisation steps per epoch (test profile)
+  max_steps: null         # cap on total optimisation steps (then evaluate)
+  stop_after_epoch: null  # stop (without evaluating) after this epoch: simulates an interruption
+  progress: auto          # tqdm bars: auto (only on a TTY) | true | false
+
+# Parameter counting / budgets (the methods engineer adds keys here).
+params:
+  count: decoder          # decoder | total
+  budget_scale: 1.0
+
+eval:
+  batch_size: 64
+  checkpoint: best        # best | last: which checkpoint evaluate() scores
+  timing_repeats: 3
+  timing_warmup: 1
+  sr_points: [500, 1000, 1500]   # nominal SR input sizes (scaled by V / dataset.nominal_vertices)
+  dense: true             # arbitrary-resolution error on synthetic datasets
+  dense_levels: 1         # midpoint subdivision levels of the template faces
+  dense_max_meshes: 256   # dense error on at most this many test meshes (evenly spaced)
+
+hydra:
+  run:
+    dir: runs/${profile_name}/${dataset.name}-${dataset.size}/${task.name}/${hydra:runtime.choices.method}/seed${seed}
+  sweep:
+    dir: runs/sweeps/${hydra.job.config_name}
+    subdir: ${hydra.job.num}
+  job:
+    chdir: false

@@ -1,0 +1,73 @@
+"""Batch construction shared by training and evaluation (docs/contracts.md, "methods").
+
+A batch is ``{"x": (B,V,3) float32}`` in model space (normalised when ``task.normalize``); the
+super-resolution task adds ``"sr"`` (an ``SRSample`` whose fields are tensors) and ``"points_xyz"``
+(B,S,3) input coordinates in model space (with ``task.noise`` σ mm added in metres first).
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig
+
+from benchmarks.rundata import RunData
+
+
+def is_sr(cfg: DictConfig) -> bool:
+    return str(cfg.task.name) == "super_resolution"
+
+
+def actual_points(nominal: int, data: RunData) -> int:
+    """Nominal SR point count (for full-size templates) scaled by V / nominal vertices, rounded."""
+    from data_pipelines.sampling import scaled_points
+
+    return scaled_points(int(nominal), data.n_vertices, int(data.nominal_vertices))
+
+
+class BatchMaker:
+    """Turns (B,V,3) metre arrays into model batches on ``device``."""
+
+    def __init__(self, data: RunData, cfg: DictConfig, device: torch.device):
+        self.data = data
+        self.cfg = cfg
+        self.device = device
+        self.normalize = bool(cfg.task.get("normalize", True))
+        self.mean = torch.as_tensor(np.asarray(data.mean, dtype=np.float32), device=device)
+        self.std = torch.as_tensor(np.asarray(data.std, dtype=np.float32), device=device)
+        self.sr = is_sr(cfg)
+        self.sampler = None
+        if self.sr:
+            from data_pipelines.sampling import SuperResolutionSampler
+
+            self.sampler = SuperResolutionSampler(data.part, data.sphere)
+            self.subset = str(cfg.task.get("subset", "per_batch"))
+            self.noise_m = float(cfg.task.get("noise", 0.0) or 0.0) / 1000.0
+
+    # model space <-> metres -----------------------------------------------------------------
+    def to_model(self, x_m: torch.Tensor, ids: torch.Tensor | None = None) -> torch.Tensor:
+        if not self.normalize:
+            return x_m
+        mean, std = (self.mean, self.std) if ids is None else (self.mean[ids], self.std[ids])
+        return (x_m - mean) / std
+
+    def to_metres(self, x: torch.Tensor) -> torch.Tensor:
+        return x * self.std + self.mean if self.normalize else x
+
+    # batches --------------------------------------------------------------------------------
+    def make(self, x_m: np.ndarray, rng: np.random.Generator | None = None, n_points: int | None = None) -> dict[str, Any]:
+        """``x_m`` (B,V,3) metres → batch dict (SR needs ``rng`` and the actual ``n_points``)."""
+        xm = torch.as_tensor(np.asarray(x_m, dtype=np.float32), device=self.device)
+        batch: dict[str, Any] = {"x": self.to_model(xm)}
+        if self.sr:
+            assert rng is not None and n_points is not None
+            s = self.sampler.sample(n_points, xm.shape[0], rng, subset=self.subset)
+            ids = torch.as_tensor(np.asarray(s.sample_ids), dtype=torch.long, device=self.device)  # (B,S)
+            pts = torch.gather(xm, 1, ids[..., None].expand(-1, -1, 3))
+            if self.noise_m > 0:
+                noise = rng.normal(0.0, self.noise_m, size=tuple(pts.shape)).astype(np.float32)
+                pts = pts + torch.as_tensor(noise, device=self.device)
+            batch["points_xyz"] = self.to_model(pts, ids) if self.normalize else pts
+            batch["sr"] = s.to_torch(self.device)
+        return batch

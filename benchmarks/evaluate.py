@@ -1,0 +1,283 @@
+"""Evaluation (SPEC §6): L2 mm, super-resolution by input size, dense error, inference time.
+
+``python -m benchmarks.evaluate <same overrides as train> hydra.run.dir=<run dir>`` re-scores the
+run's checkpoint (``eval.checkpoint``: best | last) and rewrites ``metrics.json`` / ``timing.json``.
+``evaluate_model`` is also what ``benchmarks.train`` calls at the end of training.
+"""
+from __future__ import annotations
+
+import logging
+import sys
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from benchmarks import metrics as M
+from benchmarks.batches import BatchMaker, actual_points, is_sr
+from benchmarks.rundata import RunData, build_context, load_run_data
+from benchmarks.runtime import (
+    config_diff,
+    config_for_fingerprint,
+    fingerprint,
+    load_checkpoint,
+    seed_everything,
+    select_device,
+    set_determinism,
+)
+from benchmarks.timing import time_inference
+from data_pipelines.errors import UserError, report_user_errors
+from data_pipelines.mesh_io import save_json
+
+log = logging.getLogger("benchmarks")
+
+# ------------------------------------------------------------------------------- shared helpers
+
+
+def out_dir(cfg: DictConfig) -> Path:
+    """cfg.out_dir, else Hydra's run/sweep job dir, else the cwd."""
+    if cfg.get("out_dir"):
+        return Path(str(cfg.out_dir))
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return Path(HydraConfig.get().runtime.output_dir)
+    except Exception:
+        return Path.cwd()
+
+
+def attach_log_file(path: Path) -> None:
+    """Log to ``path`` unless a handler already writes there (Hydra's job log does under the CLI)."""
+    root = logging.getLogger()
+    path = path.resolve()
+    for h in root.handlers:
+        if isinstance(h, logging.FileHandler) and Path(h.baseFilename).parent == path.parent:
+            return
+    for h in log.handlers:
+        if isinstance(h, logging.FileHandler):
+            log.removeHandler(h)
+            h.close()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fh = logging.FileHandler(path)
+    fh.setFormatter(logging.Formatter("[%(asctime)s][%(name)s][%(levelname)s] - %(message)s"))
+    log.addHandler(fh)
+    log.setLevel(logging.INFO)
+
+
+def progress_enabled(cfg: DictConfig) -> bool:
+    p = cfg.train.get("progress", "auto")
+    if isinstance(p, bool):
+        return p
+    return str(p) == "true" or (str(p) == "auto" and sys.stderr.isatty())
+
+
+def method_name(cfg: DictConfig) -> str:
+    name = cfg.method.get("name") if "method" in cfg else None
+    if name:
+        return str(name)
+    try:
+        from hydra.core.hydra_config import HydraConfig
+
+        return str(HydraConfig.get().runtime.choices["method"])
+    except Exception:
+        target = cfg.method.get("_target_") if "method" in cfg else None
+    return str(target or "unknown").rsplit(".", 1)[-1]
+
+
+def build_model(cfg: DictConfig, data: RunData, build_method=None):
+    """(model, context): cfg.method instantiated with the template context (``build_method(cfg, data)`` in tests)."""
+    if build_method is not None:
+        return build_method(cfg, data), None
+    from hydra.utils import instantiate
+
+    ctx = build_context(data, cfg)
+    return instantiate(cfg.method, context=ctx, _recursive_=False), ctx
+
+
+def is_trainable(model: torch.nn.Module) -> bool:
+    return bool(getattr(model, "trainable", True)) and any(p.requires_grad for p in model.parameters())
+
+
+def param_counts(model: torch.nn.Module) -> dict[str, int]:
+    total = int(model.total_parameters()) if hasattr(model, "total_parameters") else sum(p.numel() for p in model.parameters())
+    dec = int(model.decoder_parameters()) if hasattr(model, "decoder_parameters") else total
+    return {"decoder_params": dec, "total_params": total}
+
+
+def check_fingerprint(ck: dict, cfg: DictConfig, path: Path) -> None:
+    if ck.get("fingerprint") != fingerprint(cfg):
+        diff = config_diff(ck.get("config", {}), config_for_fingerprint(cfg))
+        raise UserError(
+            f"{path}: checkpoint was written by a different config ({'; '.join(diff[:8]) or 'unknown difference'}); "
+            "use another hydra.run.dir (or out_dir) or delete that folder"
+        )
+
+
+def labels(cfg: DictConfig, data: RunData) -> dict[str, Any]:
+    return {
+        "dataset": str(cfg.dataset.name),
+        "size": str(cfg.dataset.get("size", "")),
+        "method": method_name(cfg),
+        "task": str(cfg.task.name),
+        "profile": str(cfg.get("profile_name", "custom")),
+        "data": "procedural" if data.synthetic else "real",
+        "seed": int(cfg.seed),
+    }
+
+
+# ------------------------------------------------------------------------------- evaluation
+
+
+def _chunks(n: int, size: int):
+    return [np.arange(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def predict(model, bm: BatchMaker, X, cfg: DictConfig, n_points: int | None, seed_key, desc: str, progress: bool):
+    """Metre predictions on split array ``X`` plus the model-space batches (kept for timing)."""
+    batches, preds = [], []
+    with torch.no_grad():
+        for bi, idx in enumerate(tqdm(_chunks(len(X), int(cfg.eval.batch_size)), desc=desc, disable=not progress, file=sys.stderr, leave=False)):
+            rng = np.random.default_rng([int(cfg.seed), *seed_key, bi]) if bm.sr else None
+            b = bm.make(np.asarray(X[idx]), rng, n_points)
+            batches.append(b)
+            preds.append(bm.to_metres(model(b)).double().cpu().numpy())
+    return np.concatenate(preds), batches
+
+
+def score(model, bm: BatchMaker, X, cfg: DictConfig, n_nominal: int | None, seed_key, desc: str, progress=False):
+    n = actual_points(n_nominal, bm.data) if n_nominal else None
+    pred, batches = predict(model, bm, X, cfg, n, seed_key, desc, progress)
+    return M.l2_mm_per_mesh(pred, np.asarray(X, dtype=np.float64)), batches, pred
+
+
+def dense_error(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, pred_m: np.ndarray, ctx=None) -> dict[str, Any]:
+    """Arbitrary-resolution error against the generator's continuous ground truth."""
+    q = M.dense_query(data.template_V, data.F, data.part, data.sphere, int(cfg.eval.dense_levels))
+    n_test = len(X)
+    k = min(n_test, int(cfg.eval.get("dense_max_meshes") or n_test))
+    sel = np.unique(np.linspace(0, n_test - 1, k).round().astype(np.int64))
+    gt = np.asarray(data.dense_gt("test", q["face_ids"], q["bary"], rows=sel))
+    up = M.barycentric_upsample(pred_m[sel], data.F, q["face_ids"], q["bary"])
+    out: dict[str, Any] = {"dense_points": int(len(q["face_ids"])), "dense_meshes": int(len(sel))}
+    up_err = M.l2_mm_per_mesh(up, gt)
+    mode, dense = "upsampled", up_err
+    if bool(getattr(model, "continuous", False)) and hasattr(model, "decode") and hasattr(model, "encode"):
+        dec = _decode_dense(model, bm, data, cfg, X, sel, q, ctx)
+        dense, mode = M.l2_mm_per_mesh(dec, gt), "decoded"
+        out["dense_upsampled_l2_mm"] = float(up_err.mean())
+    out["dense_l2_mm"] = float(dense.mean())
+    out["dense_l2_mm_median"] = float(np.median(dense))
+    out["dense_mode"] = mode
+    return out
+
+
+def _tensor(v, device):
+    t = torch.as_tensor(np.asarray(v), device=device) if not isinstance(v, torch.Tensor) else v.to(device)
+    return t if t.is_floating_point() else t.long()
+
+
+def _decode_dense(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, sel, q, ctx) -> np.ndarray:
+    dev = bm.device
+    query: dict[str, Any] = {k: _tensor(v, dev) for k, v in q.items()}
+    if ctx is not None and hasattr(ctx, "query_from_faces"):
+        query.update({k: _tensor(v, dev) for k, v in ctx.query_from_faces(q["face_ids"], q["bary"]).items()})
+    corners = query["vertex_ids"]
+    b = torch.as_tensor(q["bary"], dtype=torch.float32, device=dev)
+    mean_q = sum(bm.mean[corners[:, i]] * b[:, i, None] for i in range(3))
+    std_q = sum(bm.std[corners[:, i]] * b[:, i, None] for i in range(3))
+    outs = []
+    n_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
+    with torch.no_grad():
+        for bi, idx in enumerate(_chunks(len(sel), int(cfg.eval.batch_size))):
+            rng = np.random.default_rng([int(cfg.seed), 7, bi]) if bm.sr else None
+            batch = bm.make(np.asarray(X[sel[idx]]), rng, n_pts)
+            qb = dict(query)
+            if bm.sr:
+                s = batch["sr"]
+                np_s = type(s)(*(np.asarray(getattr(s, f).cpu()) for f in ("sample_ids", "part_offsets", "tri", "bary", "query_ids")))
+                qb["sr"] = bm.sampler.locate_queries(np_s, q["part"], q["sphere"]).to_torch(dev)
+            y = model.decode(model.encode(batch), qb)
+            if bm.normalize:
+                y = y * std_q + mean_q
+            outs.append(y.double().cpu().numpy())
+    return np.concatenate(outs)
+
+
+def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, device: torch.device, ctx=None) -> tuple[dict, dict]:
+    """Score ``model`` on the test split → (metrics, timing) dictionaries."""
+    model.eval()
+    progress = progress_enabled(cfg)
+    bm = BatchMaker(data, cfg, device)
+    X = data.splits["test"]
+    res: dict[str, Any] = {"n_test": int(len(X)), "n_vertices": int(data.n_vertices)}
+    res.update(param_counts(model))
+    res["continuous"] = bool(getattr(model, "continuous", False))
+    if bm.sr:
+        main = int(cfg.task.points)
+        by_points, by_points_median = {}, {}
+        main_err = main_batches = main_pred = None
+        for n in sorted({*map(int, cfg.eval.sr_points), main}):
+            err, batches, pred = score(model, bm, X, cfg, n, (n,), f"eval {n} pts", progress)
+            by_points[str(n)] = float(err.mean())
+            by_points_median[str(n)] = float(np.median(err))
+            if n == main:
+                main_err, main_batches, main_pred = err, batches, pred
+        res["l2_mm_by_points"] = {k: by_points[k] for k in map(str, cfg.eval.sr_points)}
+        res["l2_mm_by_points_median"] = {k: by_points_median[k] for k in map(str, cfg.eval.sr_points)}
+        res["points"] = {str(n): actual_points(int(n), data) for n in cfg.eval.sr_points}
+    else:
+        main_err, main_batches, main_pred = score(model, bm, X, cfg, None, (), "eval", progress)
+    res.update(M.summarize_l2(main_err))
+    if cfg.eval.get("dense", True) and data.synthetic and data.dense_gt is not None:
+        res.update(dense_error(model, bm, data, cfg, X, main_pred, ctx))
+    timing = time_inference(
+        lambda b: model(b), main_batches, device,
+        repeats=int(cfg.eval.timing_repeats), warmup=int(cfg.eval.timing_warmup),
+    )
+    res["test_set_inference_s"] = timing["median_s"]
+    return res, {"inference": timing}
+
+
+# ------------------------------------------------------------------------------- entry point
+
+
+def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
+    """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
+    out = out_dir(cfg)
+    attach_log_file(out / "evaluate.log")
+    set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
+    device = select_device(cfg.train.get("device", "auto"))
+    data = data if data is not None else load_run_data(cfg)
+    seed_everything(int(cfg.seed))
+    model, ctx = build_model(cfg, data, build_method)
+    model = model.to(device)
+    extra: dict[str, Any] = {}
+    if is_trainable(model):
+        which = str(cfg.eval.get("checkpoint", "best"))
+        path = out / "checkpoints" / f"{which}.pt"
+        if not path.is_file():
+            raise UserError(f"{path}: no checkpoint to evaluate; train first with `python -m benchmarks.train` and the same overrides and hydra.run.dir")
+        ck = load_checkpoint(path, map_location=device)
+        check_fingerprint(ck, cfg, path)
+        model.load_state_dict(ck["model"])
+        extra = {"epochs_trained": int(ck.get("epochs_done", ck.get("epoch", 0))), "checkpoint": which}
+    res, timing = evaluate_model(model, data, cfg, device, ctx)
+    metrics = {**labels(cfg, data), **extra, **res}
+    save_json(out / "metrics.json", metrics)
+    save_json(out / "timing.json", timing)
+    log.info("L2 %.4f mm (median %.4f) on %d test meshes", metrics["l2_mm_mean"], metrics["l2_mm_median"], metrics["n_test"])
+    return metrics
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+@report_user_errors
+def main(cfg: DictConfig) -> None:
+    evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,125 @@
+"""Everything a run reads: the prepared dataset, its sphere map and mesh hierarchy, as one bundle.
+
+``load_run_data(cfg)`` reads cfg.paths.{prepared,sphere,hierarchy} through the data_pipelines
+loaders and fails with a ``UserError`` naming the command that builds a missing piece. Tests build a
+``RunData`` in memory instead and pass it to ``train(cfg, data=...)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+from omegaconf import DictConfig
+
+from data_pipelines.errors import UserError
+
+# Full-size vertex counts the nominal SR point counts refer to (SPEC §3.5).
+NOMINAL_VERTICES = {"face": 5023, "body": 6890}
+
+
+@dataclass
+class RunData:
+    name: str
+    template_V: np.ndarray                 # (V,3) float64, metres
+    F: np.ndarray                          # (F,3) int64
+    splits: dict[str, np.ndarray]          # "train" / "val" / "test": (N,V,3) float32 metres (memmap ok)
+    mean: np.ndarray                       # (V,3) float32
+    std: np.ndarray                        # (V,3) float32
+    part: np.ndarray                       # (V,) int64 part id per template vertex
+    sphere: np.ndarray                     # (V,3) float64 unit vectors
+    theta_phi: np.ndarray                  # (V,2) float64
+    hierarchy: Any = None
+    labels: np.ndarray | None = None
+    nominal_vertices: int = 5023
+    synthetic: bool = False
+    # (split, face_ids (Q,), bary (Q,3), rows) -> (len(rows),Q,3) float64 metres; synthetic only
+    dense_gt: Callable[..., np.ndarray] | None = None
+    manifest: dict = field(default_factory=dict)
+    prepared: Any = None                   # the PreparedDataset, when loaded from disk
+
+    @property
+    def n_vertices(self) -> int:
+        return len(self.template_V)
+
+
+def nominal_vertices(cfg: DictConfig) -> int:
+    n = cfg.dataset.get("nominal_vertices") if "dataset" in cfg else None
+    if n:
+        return int(n)
+    name = str(cfg.dataset.get("name", ""))
+    for key, v in NOMINAL_VERTICES.items():
+        if key in name:
+            return v
+    return NOMINAL_VERTICES["face"]
+
+
+def _build_hint(stage: str, cfg: DictConfig) -> str:
+    ds = f"dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}"
+    return f"build it with `python -m data_pipelines.{stage} {ds}` (or `dvc repro`)"
+
+
+def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> Path:
+    p = Path(path)
+    if not p.is_dir() or not any(p.iterdir()):
+        raise UserError(f"{p}: {what} not found (cfg.paths); {_build_hint(stage, cfg)}")
+    return p
+
+
+def load_run_data(cfg: DictConfig) -> RunData:
+    """Load the prepared dataset, sphere map and hierarchy named by ``cfg.paths``."""
+    prepared_dir = _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)
+    sphere_dir = _need_dir(cfg.paths.sphere, "sphere map", "parameterize", cfg)
+    hier_dir = _need_dir(cfg.paths.hierarchy, "mesh hierarchy", "hierarchy", cfg)
+    from data_pipelines.hierarchy import load_hierarchy
+    from data_pipelines.parameterize import load_sphere
+    from data_pipelines.prepared import dense_ground_truth, load_prepared
+
+    prep = load_prepared(prepared_dir)
+    sph = load_sphere(sphere_dir)
+    hier = load_hierarchy(hier_dir)
+    V = np.asarray(prep.template_V, dtype=np.float64)
+    if len(sph["sphere"]) != len(V):
+        raise UserError(
+            f"{sphere_dir}: sphere map has {len(sph['sphere'])} vertices but the template in {prepared_dir} has {len(V)}; "
+            f"rebuild it: {_build_hint('parameterize', cfg)}"
+        )
+    manifest = dict(getattr(prep, "manifest", {}) or {})
+    synthetic = bool(prep.is_synthetic)
+
+    def gt(split, face_ids, bary, rows=None):
+        return dense_ground_truth(prep, split, face_ids, bary, rows=rows)
+
+    return RunData(
+        name=str(cfg.dataset.name),
+        template_V=V,
+        F=np.asarray(prep.F, dtype=np.int64),
+        splits={s: prep.split(s) for s in ("train", "val", "test")},
+        mean=np.asarray(prep.mean, dtype=np.float32),
+        std=np.asarray(prep.std, dtype=np.float32),
+        part=np.asarray(sph["part"], dtype=np.int64),
+        sphere=np.asarray(sph["sphere"], dtype=np.float64),
+        theta_phi=np.asarray(sph["theta_phi"], dtype=np.float64),
+        hierarchy=hier,
+        labels=None if getattr(prep, "labels", None) is None else np.asarray(prep.labels),
+        nominal_vertices=int(manifest.get("nominal_vertices") or nominal_vertices(cfg)),
+        synthetic=synthetic,
+        dense_gt=gt if synthetic else None,
+        manifest=manifest,
+        prepared=prep,
+    )
+
+
+def build_context(data: RunData, cfg: DictConfig):
+    """The ``TemplateContext`` handed to ``instantiate(cfg.method, context=ctx)``.
+
+    """
+    from methods.context import TemplateContext
+
+    h = data.hierarchy
+    return TemplateContext.from_arrays(
+        data.template_V, data.F, data.part, data.sphere,
+        level_sizes=h.vertices, down=h.down, up=h.up, neighbours=h.neighbours,
+        mean=data.mean, std=data.std, level_faces=h.faces, name=data.name,
+    )

@@ -1,0 +1,155 @@
+"""Run-time plumbing shared by the train and evaluate entry points.
+
+Device selection, seeding and determinism, the config fingerprint that ties a checkpoint to the
+config that produced it, and atomic checkpoint I/O.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import random
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+
+from data_pipelines.errors import UserError
+from data_pipelines.mesh_io import atomic_path
+
+# Config keys that do not change what a run computes: they may differ between a run and its resume.
+# (train.epochs is excluded on purpose: StepLR does not depend on the total, so raising it continues
+# the same trajectory; lowering it below the completed epochs is refused in train.)
+VOLATILE_KEYS = (
+    "out_dir",
+    "hydra",
+    "eval",
+    "seeds",
+    "train.epochs",
+    "train.device",
+    "train.progress",
+    "train.stop_after_epoch",
+    "train.threads",
+    "paths",
+)
+
+
+def select_device(name: str = "auto") -> torch.device:
+    """``auto`` → CUDA when available, else CPU; otherwise the named device (error if unavailable)."""
+    name = str(name or "auto")
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    dev = torch.device(name)
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        raise UserError(f"train.device={name}: CUDA is not available on this machine (use train.device=auto or cpu)")
+    return dev
+
+
+def seed_everything(seed: int) -> None:
+    """Seed python, numpy and torch (all devices) RNGs."""
+    random.seed(seed)
+    np.random.seed(seed % (2**32))
+    torch.manual_seed(seed)
+
+
+def set_determinism(enabled: bool = True, threads: int | None = None) -> None:
+    """Deterministic kernels (``torch.use_deterministic_algorithms``) and optional thread count."""
+    if threads:
+        torch.set_num_threads(int(threads))
+    if enabled:
+        # Needed by cuBLAS for deterministic matmuls; harmless on CPU.
+        os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+        torch.use_deterministic_algorithms(True)
+        torch.backends.cudnn.benchmark = False
+        torch.backends.cudnn.deterministic = True
+    else:
+        torch.use_deterministic_algorithms(False)
+
+
+def rng_state() -> dict[str, Any]:
+    state = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def set_rng_state(state: dict[str, Any]) -> None:
+    random.setstate(state["python"])
+    np.random.set_state(state["numpy"])
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _drop(d: dict, dotted: str) -> None:
+    parts = dotted.split(".")
+    for p in parts[:-1]:
+        d = d.get(p)
+        if not isinstance(d, dict):
+            return
+    d.pop(parts[-1], None)
+
+
+def config_for_fingerprint(cfg: DictConfig | dict) -> dict:
+    """The resolved config minus keys that do not change results (see ``VOLATILE_KEYS``)."""
+    if isinstance(cfg, DictConfig):
+        d = OmegaConf.to_container(cfg, resolve=True, throw_on_missing=False)
+    else:
+        d = json.loads(json.dumps(cfg, default=str))
+    for key in VOLATILE_KEYS:
+        _drop(d, key)
+    return d
+
+
+def fingerprint(cfg: DictConfig | dict) -> str:
+    """Stable hash of ``config_for_fingerprint(cfg)``."""
+    blob = json.dumps(config_for_fingerprint(cfg), sort_keys=True, default=str)
+    return hashlib.sha256(blob.encode()).hexdigest()[:16]
+
+
+def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """Human-readable list of differing dotted keys between two config dicts."""
+    out: list[str] = []
+    for k in sorted(set(a) | set(b)):
+        key = f"{prefix}{k}"
+        va, vb = a.get(k, "<absent>"), b.get(k, "<absent>")
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += config_diff(va, vb, key + ".")
+        elif va != vb:
+            out.append(f"{key}: {va!r} (checkpoint) vs {vb!r} (now)")
+    return out
+
+
+def save_checkpoint(path: str | os.PathLike, payload: dict) -> None:
+    """``torch.save`` atomically (temporary sibling + rename)."""
+    with atomic_path(path) as tmp:
+        torch.save(payload, tmp)
+
+
+def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:
+    path = Path(path)
+    try:
+        return torch.load(path, map_location=map_location, weights_only=False)
+    except Exception as exc:  # corrupt or foreign file
+        raise UserError(f"{path}: cannot read checkpoint ({type(exc).__name__}: {exc})") from None
+
+
+def environment_info(device: torch.device) -> dict[str, Any]:
+    """Device, threads and library versions (written to timing.json, never to metrics.json)."""
+    info: dict[str, Any] = {
+        "device": str(device),
+        "threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+        "numpy": np.__version__,
+        "cpu_count": os.cpu_count(),
+    }
+    if device.type == "cuda":
+        info["cuda_device"] = torch.cuda.get_device_name(device)
+        info["cuda"] = torch.version.cuda
+    return info

@@ -1,0 +1,319 @@
+"""Training entry point (SPEC §5), followed by evaluation (SPEC §6).
+
+    python -m benchmarks.train dataset=synth_face method=sis task=reconstruction profile=quick \
+        seed=2 hydra.run.dir=runs/x
+
+Run folder (``hydra.run.dir``, or ``out_dir`` when set):
+    .hydra/                 resolved config, overrides (Hydra)
+    train.log               log
+    run.json                config fingerprint + status (running | finished)
+    checkpoints/last.pt     after every epoch: model, optimiser, scheduler, RNG states, history
+    checkpoints/best.pt     model with the lowest validation L2 so far
+    metrics.json            results (no wall time except keys ending in _s, no paths, no machine)
+    timing.json             inference timing protocol details, per-epoch times, device, threads, versions
+
+Resume: rerunning with the same folder continues from last.pt (same config required; train.epochs
+may be raised to extend a run). A folder holding another config's run is an error.
+"""
+from __future__ import annotations
+
+import logging
+import math
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import hydra
+import numpy as np
+import torch
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from benchmarks import metrics as M
+from benchmarks.batches import BatchMaker, actual_points
+from benchmarks.evaluate import (
+    attach_log_file,
+    build_model,
+    check_fingerprint,
+    evaluate_model,
+    is_trainable,
+    labels,
+    out_dir,
+    progress_enabled,
+    score,
+)
+from benchmarks.rundata import RunData, load_run_data
+from benchmarks.runtime import (
+    config_diff,
+    config_for_fingerprint,
+    environment_info,
+    fingerprint,
+    load_checkpoint,
+    rng_state,
+    save_checkpoint,
+    seed_everything,
+    select_device,
+    set_determinism,
+    set_rng_state,
+)
+from data_pipelines.errors import UserError, report_user_errors
+from data_pipelines.mesh_io import save_json
+
+log = logging.getLogger("benchmarks")
+
+
+class TrainingDiverged(UserError):
+    """The loss became NaN or Inf."""
+
+
+# ------------------------------------------------------------------------------- pieces
+
+
+def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
+    """Weight decay on every trainable parameter except those named by ``model.no_weight_decay()``."""
+    excluded = set(model.no_weight_decay()) if hasattr(model, "no_weight_decay") else set()
+    named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
+    unknown = excluded - {n for n, _ in named}
+    if unknown:
+        raise ValueError(f"no_weight_decay() names unknown parameters: {sorted(unknown)[:5]}")
+    decay = [p for n, p in named if n not in excluded]
+    no_decay = [p for n, p in named if n in excluded]
+    groups = [{"params": decay, "weight_decay": float(weight_decay)}]
+    if no_decay:
+        groups.append({"params": no_decay, "weight_decay": 0.0})
+    return groups
+
+
+def make_loss(cfg: DictConfig, data: RunData, device: torch.device):
+    """loss(pred, target) in model space: L1 + γ·Laplacian (methods.losses)."""
+    try:
+        from methods.losses import make_loss as build
+    except ImportError:  # TEMPORARY until methods/losses.py lands
+        build = _fallback_loss
+
+    return build(
+        kind=str(cfg.train.laplacian),
+        weight=float(cfg.train.laplacian_weight),
+        faces=data.F,
+        n_vertices=data.n_vertices,
+        device=device,
+    )
+
+
+def _fallback_loss(kind, weight, faces, n_vertices, device):
+    F = torch.as_tensor(np.asarray(faces), dtype=torch.long)
+    e = torch.cat([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    e = torch.unique(torch.cat([e, e.flip(1)]), dim=0).to(device)
+    deg = torch.zeros(n_vertices, device=device).index_add_(0, e[:, 0], torch.ones(len(e), device=device)).clamp(min=1)
+
+    def lap(x):
+        s = torch.zeros_like(x).index_add_(1, e[:, 0], x[:, e[:, 1]])
+        return x - s / deg[None, :, None]
+
+    def loss(pred, target):
+        l = (pred - target).abs().mean()
+        if kind != "off" and weight:
+            l = l + weight * (lap(pred) - lap(target)).abs().mean()
+        return l
+
+    return loss
+
+
+def _check_run_dir(out: Path, cfg: DictConfig) -> None:
+    """Refuse a folder that holds another config's run (run.json or a checkpoint)."""
+    run_json = out / "run.json"
+    if run_json.is_file():
+        import json
+
+        try:
+            prev = json.loads(run_json.read_text())
+        except Exception:
+            raise UserError(f"{run_json}: unreadable; remove the folder or choose another hydra.run.dir") from None
+        if prev.get("fingerprint") != fingerprint(cfg):
+            diff = config_diff(prev.get("config", {}), config_for_fingerprint(cfg))
+            raise UserError(
+                f"{out}: holds a {prev.get('status', 'previous')} run of a different config "
+                f"({'; '.join(d.replace('(checkpoint)', '(folder)') for d in diff[:8])}); "
+                "choose another hydra.run.dir (or out_dir) or delete that folder"
+            )
+
+
+def _write_run_json(out: Path, cfg: DictConfig, status: str) -> None:
+    save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg)})
+
+
+# ------------------------------------------------------------------------------- training
+
+
+def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
+    """Train (unless the method has nothing to train), evaluate, write metrics.json; return metrics."""
+    if cfg.get("seeds"):
+        return train_seeds(cfg, data, build_method)
+    out = out_dir(cfg)
+    out.mkdir(parents=True, exist_ok=True)
+    attach_log_file(out / "train.log")
+    _check_run_dir(out, cfg)
+    set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
+    device = select_device(cfg.train.get("device", "auto"))
+    data = data if data is not None else load_run_data(cfg)
+    seed_everything(int(cfg.seed))
+    model, ctx = build_model(cfg, data, build_method)
+    model = model.to(device)
+    _write_run_json(out, cfg, "running")
+
+    info: dict[str, Any] = {}
+    extra: dict[str, Any] = {}
+    if is_trainable(model):
+        info = _fit(model, data, cfg, device, out)
+        if info.get("stopped"):
+            return {"stopped_after_epoch": info["epochs_done"]}
+        which = str(cfg.eval.get("checkpoint", "best"))
+        path = out / "checkpoints" / f"{which}.pt"
+        if path.is_file():
+            model.load_state_dict(load_checkpoint(path, map_location=device)["model"])
+        extra = {
+            "epochs_trained": info["epochs_done"],
+            "steps_trained": info["steps_done"],
+            "best_epoch": info["best_epoch"],
+            "val_l2_mm": info["best_val"],
+            "checkpoint": which if path.is_file() else "final",
+            "train_s": info["train_s"],
+        }
+    else:
+        log.info("%s has no trainable parameters: evaluation only", type(model).__name__)
+        extra = {"epochs_trained": 0, "train_s": 0.0}
+    t0 = time.perf_counter()
+    res, timing = evaluate_model(model, data, cfg, device, ctx)
+    extra["eval_s"] = time.perf_counter() - t0
+    metrics = {**labels(cfg, data), **extra, **res}
+    timing["environment"] = environment_info(device)
+    timing["epochs_s"] = info.get("epoch_times", [])
+    save_json(out / "metrics.json", metrics)
+    save_json(out / "timing.json", timing)
+    _write_run_json(out, cfg, "finished")
+    log.info("done: L2 %.4f mm (median %.4f), %s", metrics["l2_mm_mean"], metrics["l2_mm_median"], out)
+    return metrics
+
+
+def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path) -> dict[str, Any]:
+    tc = cfg.train
+    ck_dir = out / "checkpoints"
+    last_path, best_path = ck_dir / "last.pt", ck_dir / "best.pt"
+    fp = fingerprint(cfg)
+    opt = torch.optim.Adam(param_groups(model, float(tc.weight_decay)), lr=float(tc.lr))
+    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
+    loss_fn = make_loss(cfg, data, device)
+    bm = BatchMaker(data, cfg, device)
+    X = data.splits["train"]
+    Xval = data.splits["val"]
+    N, B = len(X), int(tc.batch_size)
+    steps = math.ceil(N / B)
+    if tc.get("steps_per_epoch"):
+        steps = min(steps, int(tc.steps_per_epoch))
+    epochs = int(tc.epochs)
+    max_steps = int(tc.max_steps) if tc.get("max_steps") else None
+    n_train_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
+
+    state = {"epochs_done": 0, "steps_done": 0, "best_val": None, "best_epoch": None, "history": [],
+             "train_s": 0.0, "epoch_times": []}
+    if last_path.is_file():
+        ck = load_checkpoint(last_path, map_location=device)
+        check_fingerprint(ck, cfg, last_path)
+        model.load_state_dict(ck["model"])
+        opt.load_state_dict(ck["optimizer"])
+        sched.load_state_dict(ck["scheduler"])
+        set_rng_state(ck["rng"])
+        state.update(ck["state"])
+        if state["epochs_done"] > epochs:
+            raise UserError(
+                f"{last_path}: holds {state['epochs_done']} epochs, more than train.epochs={epochs}; "
+                "raise train.epochs or use another hydra.run.dir"
+            )
+        log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
+
+    progress = progress_enabled(cfg)
+    stop_after = tc.get("stop_after_epoch")
+    for epoch in range(state["epochs_done"], epochs):
+        if max_steps is not None and state["steps_done"] >= max_steps:
+            break
+        t0 = time.perf_counter()
+        model.train()
+        perm = np.random.default_rng([int(cfg.seed), epoch]).permutation(N)
+        total, count = 0.0, 0
+        bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{epochs}", disable=not progress, file=sys.stderr, leave=False)
+        for step in bar:
+            if max_steps is not None and state["steps_done"] >= max_steps:
+                break
+            idx = perm[step * B:(step + 1) * B]
+            rng = np.random.default_rng([int(cfg.seed), epoch, step, 1]) if bm.sr else None
+            batch = bm.make(np.asarray(X[idx]), rng, n_train_pts)
+            pred = model(batch)
+            loss = loss_fn(pred, batch["x"])
+            if not torch.isfinite(loss):
+                raise TrainingDiverged(
+                    f"training diverged: loss is {loss.item()} at epoch {epoch + 1}, step {step + 1} "
+                    f"(train.lr={tc.lr}); nothing was saved for this epoch, best.pt is unchanged"
+                )
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            state["steps_done"] += 1
+            total += float(loss.detach()) * len(idx)
+            count += len(idx)
+            bar.set_postfix(loss=f"{total / count:.4f}")
+        sched.step()
+        model.eval()
+        val_err, _, _ = score(model, bm, Xval, cfg, int(cfg.task.points) if bm.sr else None, ("val",), "val")
+        val = float(val_err.mean())
+        dt = time.perf_counter() - t0
+        state["train_s"] += dt
+        state["epochs_done"] = epoch + 1
+        state["history"].append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_l2_mm": val})
+        log.info("epoch %d/%d loss %.5f val L2 %.4f mm (%.1f s)", epoch + 1, epochs, total / max(count, 1), val, dt)
+        if math.isfinite(val) and (state["best_val"] is None or val < state["best_val"]):
+            state["best_val"], state["best_epoch"] = val, epoch + 1
+            save_checkpoint(best_path, {"model": model.state_dict(), "epoch": epoch + 1, "val_l2_mm": val, "fingerprint": fp,
+                                        "config": config_for_fingerprint(cfg)})
+        state["epoch_times"].append(dt)
+        save_checkpoint(last_path, {
+            "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
+            "rng": rng_state(), "state": state, "fingerprint": fp, "config": config_for_fingerprint(cfg),
+            "epoch": epoch + 1,
+        })
+        if stop_after is not None and epoch + 1 >= int(stop_after) and epoch + 1 < epochs:
+            log.info("stopping after epoch %d (train.stop_after_epoch)", epoch + 1)
+            return {**state, "stopped": True}
+    return state
+
+
+# ------------------------------------------------------------------------------- multi-seed
+
+
+def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
+    """One run per seed in ``<out>/seed<k>/``; metrics.json holds means and 95 % t-CIs."""
+    out = out_dir(cfg)
+    seeds = [int(s) for s in cfg.seeds]
+    per_seed = []
+    for s in seeds:
+        sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+        sub.seed, sub.seeds, sub.out_dir = s, None, str(out / f"seed{s}")
+        m = train(sub, data, build_method)
+        if "stopped_after_epoch" in m:
+            return m
+        per_seed.append(m)
+    agg = M.aggregate_seeds(per_seed)
+    agg["seeds"] = seeds
+    agg["seed"] = None
+    save_json(out / "metrics.json", agg)
+    return agg
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+@report_user_errors
+def main(cfg: DictConfig) -> None:
+    train(cfg)
+
+
+if __name__ == "__main__":
+    main()

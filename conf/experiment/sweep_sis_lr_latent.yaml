@@ -1,0 +1,16 @@
+# @package _global_
+# Example sweep: SIS learning rate × latent size.
+#   python -m benchmarks.train -m +experiment=sweep_sis_lr_latent hydra/launcher=joblib
+# Jobs go to runs/sweeps/sweep_sis_lr_latent/<job number>/ (overrides in .hydra/overrides.yaml,
+# the sweep's parameter table in multirun.yaml).
+defaults:
+  - override /method: sis
+
+hydra:
+  sweep:
+    dir: runs/sweeps/sweep_sis_lr_latent/${profile_name}
+    subdir: ${hydra.job.num}
+  sweeper:
+    params:
+      train.lr: 1e-3,3e-4
+      method.latent: 32,64

@@ -1,0 +1,14 @@
+# Local parallel sweeps: python -m benchmarks.train -m ... hydra/launcher=joblib
+# (shadows the plugin's config of the same name, so every key is spelled out.)
+_target_: hydra_plugins.hydra_joblib_launcher.joblib_launcher.JoblibLauncher
+n_jobs: 2
+backend: null
+prefer: processes
+require: null
+verbose: 0
+timeout: null
+pre_dispatch: 2*n_jobs
+batch_size: auto
+temp_folder: null
+max_nbytes: null
+mmap_mode: r
