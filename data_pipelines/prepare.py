@@ -20,7 +20,7 @@ from data_pipelines import mesh_io
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.prepared import FORMAT_VERSION, MANIFEST, SPLIT_NAMES, _jsonable, save_npz_deterministic
 from data_pipelines.sources import MeshSource, open_source, rel_path, require
-from data_pipelines.splits import NOTES, make_splits
+from data_pipelines.splits import NOTES, make_splits, subsample_splits
 
 CHUNK_BYTES = 64 << 20
 KINDS = ("face", "body")
@@ -118,8 +118,8 @@ def prepare(cfg) -> Path:
     source_kind = str(require(ds, "source"))
     if kind not in KINDS:
         raise UserError(f"dataset.kind={kind!r}: unknown kind (use face or body)")
-    if source_kind != "synthetic" and size != "full":
-        raise UserError(f"dataset.size={size!r}: real datasets ({source_kind}) only come in size 'full'")
+    if size not in ("tiny", "small", "full"):
+        raise UserError(f"dataset.size={size!r}: unknown size (use tiny, small or full)")
     nominal = int(require(ds, "nominal_vertices"))
     try:
         out = Path(str(cfg.paths.prepared))
@@ -131,6 +131,9 @@ def prepare(cfg) -> Path:
         labels, part_names = select_parts(source.labels, source.part_names, ds.get("parts"))
         mesh_io.check_mesh_arrays(source.template_V, source.F, f"{source.name} template")
         splits = make_splits(source, ds)
+        subset = None
+        if source_kind != "synthetic":  # real data: tiny/small = strided subsets of the full split
+            splits, subset = subsample_splits(splits, size)
         with mesh_io.atomic_dir(out, overwrite=True) as tmp:
             stats = RunningStats((source.n_vertices, 3))
             for s in SPLIT_NAMES:
@@ -141,7 +144,7 @@ def prepare(cfg) -> Path:
             if labels is not None:
                 mesh_io.save_npy(tmp / "labels.npy", np.asarray(labels, dtype=np.int64))
             files = {p.name: mesh_io.sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file() and not p.name.startswith(".")}
-            manifest = build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal)
+            manifest = build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal, subset)
             mesh_io.save_json(tmp / MANIFEST, manifest)
     finally:
         source.close()
@@ -151,7 +154,7 @@ def prepare(cfg) -> Path:
     return out
 
 
-def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal) -> dict:
+def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal, subset=None) -> dict:
     ds = cfg.dataset
     method = str(ds.get("split"))
     split_info = {
@@ -164,6 +167,7 @@ def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, 
         "run_length": int(ds.get("run_length", 10)),
         "test_expression": None if ds.get("test_expression") is None else str(ds.get("test_expression")),
         "ours": method in ("runs", "sequences"),
+        "subset": subset,
     }
     return _jsonable({
         "format_version": FORMAT_VERSION,

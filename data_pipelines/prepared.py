@@ -94,7 +94,8 @@ def _npy_header(path: Path) -> tuple[tuple, np.dtype]:
     try:
         with open(path, "rb") as fh:
             version = np.lib.format.read_magic(fh)
-            shape, _, dtype = np.lib.format._read_array_header(fh, version)
+            reader = np.lib.format.read_array_header_1_0 if version == (1, 0) else np.lib.format.read_array_header_2_0
+            shape, _, dtype = reader(fh)
     except Exception as exc:
         raise UserError(f"{path}: not a readable .npy file ({type(exc).__name__}: {exc})") from None
     return tuple(shape), np.dtype(dtype)
@@ -172,7 +173,7 @@ def dense_ground_truth(prepared: PreparedDataset, split: str, face_ids, bary, *,
         from data_pipelines.sources.synthetic import generate
 
         g = prepared.manifest["provenance"]["generator"]
-        gen = generate(g["name"], g["size"], int(g["seed"]))
+        gen = generate(g["name"], g["size"], int(g["seed"]), g.get("parts"))
         if _jsonable(gen.params) != g["params"]:
             raise UserError(f"{prepared.root / MANIFEST}: field 'provenance.generator.params' does not match the current generator (code changed?); re-run prepare")
         prepared._generator = gen

@@ -54,8 +54,9 @@ def runs_test(sequence, frame, seed: int, run_length: int = 10, fraction: float 
     Every sequence (frames ordered by ``frame``) is cut into aligned blocks of ``run_length``
     consecutive frames starting at a seeded offset (the leftover frames at either end form no run,
     a sequence shorter than one run is one short block). Blocks are then drawn uniformly without
-    replacement, i.e. uniformly across sequences in proportion to their length, until the test set
-    holds at least the target count. Deterministic given ``seed``.
+    replacement, i.e. uniformly across sequences in proportion to their length; a block is taken
+    when it brings the test count at least as close to the target (so the count ends within half a
+    run of it). Deterministic given ``seed``.
     """
     sequence = np.asarray(sequence, dtype=np.int64)
     frame = np.asarray(frame, dtype=np.int64)
@@ -84,8 +85,10 @@ def runs_test(sequence, frame, seed: int, run_length: int = 10, fraction: float 
     for b in rng.permutation(len(blocks)):
         if count >= target:
             break
-        mask[blocks[b]] = True
-        count += len(blocks[b])
+        # take a block when it brings the count at least as close to the target (always the first)
+        if count == 0 or count + len(blocks[b]) - target <= target - count:
+            mask[blocks[b]] = True
+            count += len(blocks[b])
     return mask
 
 
@@ -131,6 +134,31 @@ def pick_validation(train: np.ndarray, mode: str, seed: int, val_size: int = 100
         val = np.sort(rng.choice(train, size=n_val, replace=False))
     keep = np.setdiff1d(train, val, assume_unique=True)
     return keep, val
+
+
+SUBSET_CAPS = {"tiny": 200, "small": 1000}
+
+
+def subsample_splits(sp: dict[str, np.ndarray], size: str) -> tuple[dict[str, np.ndarray], dict | None]:
+    """Real datasets at ``size`` tiny / small: evenly strided subsets of the full-size splits.
+
+    The full-size split is computed first, so every subset mesh keeps its full-size role (a
+    ``small`` test mesh is a full-size test mesh). Train and test take every s-th mesh with
+    s = ceil(N / cap) (cap 200 / 1,000 meshes); validation keeps about 10 % of the subset's train.
+    """
+    if size == "full":
+        return sp, None
+    if size not in SUBSET_CAPS:
+        raise UserError(f"dataset.size={size!r}: unknown size (use tiny, small or full)")
+    n = sum(len(v) for v in sp.values())
+    stride = max(1, -(-n // SUBSET_CAPS[size]))
+    if stride == 1:
+        return sp, None
+    train, test = sp["train"][::stride], sp["test"][::stride]
+    n_val = min(len(sp["val"]), max(1, len(train) // 10))
+    val = sp["val"][np.unique(np.linspace(0, len(sp["val"]) - 1, n_val).round().astype(np.int64))]
+    return {"train": train, "val": val, "test": test}, {"cap": SUBSET_CAPS[size], "stride": int(stride),
+                                                        "full_sizes": {k: int(len(v)) for k, v in sp.items()}}
 
 
 def make_splits(source, ds) -> dict[str, np.ndarray]:

@@ -87,7 +87,9 @@ def require(ds, key: str):
     from omegaconf import OmegaConf
     from omegaconf.errors import MissingMandatoryValue
 
-    if key not in ds:
+    if has(ds, key) and OmegaConf.is_config(ds) and OmegaConf.is_missing(ds, key):
+        raise UserError(f"dataset.{key} is required for dataset {ds.get('name', '?')!r} (set dataset.{key}=...)")
+    if not has(ds, key):
         raise UserError(f"dataset.{key}: option missing from the dataset config")
     try:
         value = ds[key]
@@ -96,6 +98,14 @@ def require(ds, key: str):
     if OmegaConf.is_config(value):
         value = OmegaConf.to_container(value, resolve=True)
     return value
+
+
+def has(ds, key: str) -> bool:
+    """Whether the config node has option ``key`` (also when its value is the mandatory ``???``)."""
+    try:
+        return key in ds.keys()
+    except Exception:
+        return key in ds
 
 
 def existing_dir(ds, key: str = "root") -> Path:
@@ -110,7 +120,7 @@ def existing_dir(ds, key: str = "root") -> Path:
 
 def load_labels(ds, n_vertices: int) -> tuple[np.ndarray | None, list[str]]:
     """Per-vertex part labels from ``dataset.labels`` (.npy of V ints) and optional ``dataset.part_names``."""
-    value = require(ds, "labels") if "labels" in ds else None
+    value = require(ds, "labels") if has(ds, "labels") else None
     if value is None or str(value) == "":
         return None, []
     path = Path(str(value)).expanduser()
@@ -131,7 +141,7 @@ def load_labels(ds, n_vertices: int) -> tuple[np.ndarray | None, list[str]]:
     labels = labels.astype(np.int64)
     if labels.min() < 0:
         raise UserError(f"{path}: dataset.labels has negative values")
-    names = require(ds, "part_names") if "part_names" in ds else None
+    names = require(ds, "part_names") if has(ds, "part_names") else None
     uniq = np.unique(labels)
     if names is None:
         names = [f"part{int(u)}" for u in range(int(uniq.max()) + 1)]

@@ -14,7 +14,7 @@ import numpy as np
 
 from data_pipelines import mesh_io
 from data_pipelines.errors import UserError
-from data_pipelines.sources import MeshSource, existing_dir, frames_within_sequences, load_labels, rel_path, require
+from data_pipelines.sources import MeshSource, existing_dir, frames_within_sequences, load_labels, rel_path, require, has
 
 _PLY_TYPES = {
     "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
@@ -90,7 +90,7 @@ class ComaSource(MeshSource):
         rel = sorted(p.relative_to(root).as_posix() for p in root.glob("*/*/*.ply") if p.is_file())
         if not rel:
             raise UserError(f"dataset.root={root}: no meshes found (expected <subject>/<expression>/<expression>.<frame>.ply)")
-        template = require(ds, "template") if "template" in ds else None
+        template = require(ds, "template") if has(ds, "template") else None
         if template:
             tpath = Path(str(template)).expanduser()
             template_V, F = mesh_io.read_mesh(tpath)

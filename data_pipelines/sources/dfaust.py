@@ -15,7 +15,7 @@ import numpy as np
 
 from data_pipelines import mesh_io
 from data_pipelines.errors import UserError
-from data_pipelines.sources import MeshSource, existing_dir, load_labels, rel_path, require
+from data_pipelines.sources import MeshSource, existing_dir, load_labels, rel_path, require, has
 
 _KEY = re.compile(r"^(\d+)_(.+)$")
 
@@ -84,7 +84,7 @@ class DfaustSource(MeshSource):
                     seq_len.append(int(shape[2]))
             if F.size and (F.min() < 0 or F.max() >= first_key[2]):
                 raise UserError(f"{files[0]}: key 'faces' indexes vertex {int(F.max())} outside 0..{first_key[2] - 1}")
-            template = require(ds, "template") if "template" in ds else None
+            template = require(ds, "template") if has(ds, "template") else None
             if template:
                 tpath = Path(str(template)).expanduser()
                 template_V, tF = mesh_io.read_mesh(tpath)

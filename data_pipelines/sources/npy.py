@@ -12,7 +12,7 @@ import numpy as np
 
 from data_pipelines import mesh_io
 from data_pipelines.errors import UserError
-from data_pipelines.sources import MeshSource, existing_dir, load_labels, rel_path, require
+from data_pipelines.sources import MeshSource, existing_dir, load_labels, rel_path, require, has
 
 FILES = ("train.npy", "test.npy")
 
@@ -25,7 +25,7 @@ class NpySource(MeshSource):
     @classmethod
     def from_config(cls, ds) -> "NpySource":
         root = existing_dir(ds, "root")
-        tname = require(ds, "template") if "template" in ds else None
+        tname = require(ds, "template") if has(ds, "template") else None
         tpath = Path(str(tname)).expanduser() if tname else root / "template.obj"
         if not tpath.is_file():
             raise UserError(f"{tpath}: template mesh not found (dataset.template)")

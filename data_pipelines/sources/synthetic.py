@@ -23,33 +23,44 @@ def sequence_group(name: str) -> str:
     return name
 
 
-def generate(name: str, size: str, seed: int):
+def generate(name: str, size: str, seed: int, parts: int | None = None):
     try:
         from data_pipelines import synthetic
     except ImportError as exc:  # pragma: no cover - depends on the other module landing
         raise UserError(f"dataset.source=synthetic: data_pipelines.synthetic is not available ({exc})") from None
     try:
-        return synthetic.generate(name, size, seed)
+        return synthetic.generate(name, size, seed, parts=parts)
     except UserError:
         raise
     except (KeyError, ValueError) as exc:
         raise UserError(f"dataset.name={name!r} dataset.size={size!r}: generator refused ({exc})") from None
 
 
+def _generator_version():
+    try:
+        from data_pipelines.synthetic import GENERATOR_VERSION
+    except ImportError:  # pragma: no cover
+        return None
+    return GENERATOR_VERSION
+
+
 class SyntheticSource(MeshSource):
     dataset: object
     seed: int
     size: str
+    parts: int | None
 
     @classmethod
     def from_config(cls, ds) -> "SyntheticSource":
         name, size, seed = str(require(ds, "name")), str(require(ds, "size")), int(require(ds, "seed"))
+        parts = ds.get("parts")
+        parts = None if parts is None else int(parts)
         if size not in ("tiny", "small", "full"):
             raise UserError(f"dataset.size={size!r}: unknown size (use tiny, small or full)")
-        return cls.from_dataset(generate(name, size, seed), ds, size=size, seed=seed)
+        return cls.from_dataset(generate(name, size, seed, parts), ds, size=size, seed=seed, parts=parts)
 
     @classmethod
-    def from_dataset(cls, d, ds, *, size: str, seed: int) -> "SyntheticSource":
+    def from_dataset(cls, d, ds, *, size: str, seed: int, parts: int | None = None) -> "SyntheticSource":
         sequence = np.asarray(d.frame_sequence, dtype=np.int64)
         frame = np.asarray(d.frame_index, dtype=np.int64)
         names = [str(s) for s in d.sequence_names]
@@ -62,7 +73,7 @@ class SyntheticSource(MeshSource):
             groups=np.array([sequence_group(names[s]) for s in sequence.tolist()], dtype=object),
             template_note="generator rest template",
         )
-        src.dataset, src.seed, src.size = d, seed, size
+        src.dataset, src.seed, src.size, src.parts = d, seed, size, parts
         return src
 
     def _read(self, indices: np.ndarray) -> np.ndarray:
@@ -76,6 +87,8 @@ class SyntheticSource(MeshSource):
                 "name": self.name,
                 "size": self.size,
                 "seed": self.seed,
+                "parts": self.parts,
+                "version": _generator_version(),
                 "params": self.dataset.params,
             },
         }

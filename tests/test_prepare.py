@@ -1,0 +1,341 @@
+"""Prepared datasets end to end: every format, split rules, stats, memmaps, manifest, bad input."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.errors import HydraException
+from omegaconf.errors import OmegaConfBaseException
+
+from data_pipelines import prepared as prepared_mod
+from data_pipelines import splits
+from data_pipelines.errors import UserError
+from data_pipelines.prepare import prepare
+from data_pipelines.prepared import dense_ground_truth, load_prepared
+
+sys.path.insert(0, str(Path(__file__).parent))
+from test_sources import (  # noqa: E402
+    DFAUST_SEQS, EXPRESSIONS, body_labels, coma_mesh, small_template, write_coma, write_dfaust, write_npy, write_ply_file,
+)
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = str(REPO / "conf")
+FILES = {"train.npy", "val.npy", "test.npy", "template.ply", "stats.npz", "manifest.json"}
+
+
+def _absent_groups() -> list[str]:
+    """Drop root-config defaults whose group file is not in the tree yet (other modules in progress)."""
+    import yaml
+
+    defaults = yaml.safe_load((REPO / "conf" / "config.yaml").read_text()).get("defaults", [])
+    out = []
+    for d in defaults:
+        if isinstance(d, dict):
+            (group, option), = d.items()
+            if group != "dataset" and not (REPO / "conf" / group / f"{option}.yaml").is_file():
+                out.append(f"~{group}")
+    return out
+
+
+def make_cfg(tmp_path: Path, *overrides: str):
+    with initialize_config_dir(config_dir=CONF, version_base=None):
+        return compose("config", overrides=[f"paths.data={tmp_path / 'data'}", *_absent_groups(), *overrides])
+
+
+def run(tmp_path, *overrides):
+    return prepare(make_cfg(tmp_path, *overrides))
+
+
+def leftovers(parent: Path) -> list[str]:
+    return sorted(p.name for p in parent.iterdir() if p.name.startswith(".")) if parent.exists() else []
+
+
+# ----------------------------------------------------------------------------- fake generator
+
+@dataclass
+class FakeSynthetic:
+    """A stand-in with the ``data_pipelines.synthetic`` contract: 4 sequences × 30 frames."""
+
+    name: str
+    seed: int
+
+    def __post_init__(self):
+        self.template_V, self.F = small_template()
+        self.labels, self.part_names = None, []
+        self.sequence_names = [f"id{k}/expr{k % 2}" for k in range(4)]
+        self.frame_sequence = np.repeat(np.arange(4), 30).astype(np.int64)
+        self.frame_index = np.tile(np.arange(30), 4).astype(np.int64)
+        self.params = {"name": self.name, "seed": self.seed, "amplitude": 0.01}
+
+    def _deform(self, P, i):
+        s, t = self.frame_sequence[i], self.frame_index[i]
+        w = np.linalg.norm(P - self.template_V[0], axis=1, keepdims=True)  # vertex 0 never moves
+        return P + 0.01 * w * np.sin(0.2 * t + s + 7 * P[:, [1, 2, 0]])
+
+    def frames(self, ids=None):
+        ids = np.arange(120) if ids is None else np.asarray(ids)
+        return np.stack([self._deform(self.template_V, int(i)) for i in ids]).astype(np.float32)
+
+    def evaluate(self, frame_ids, face_ids, bary):
+        P = np.einsum("qk,qkd->qd", np.asarray(bary, float), self.template_V[self.F[np.asarray(face_ids)]])
+        return np.stack([self._deform(P, int(i)) for i in frame_ids])
+
+
+@pytest.fixture
+def fake_generator(monkeypatch):
+    import data_pipelines.sources.synthetic as ss
+
+    monkeypatch.setattr(ss, "generate", lambda name, size, seed, parts=None: FakeSynthetic(name, seed))
+
+
+def test_prepare_synthetic_layout_stats_manifest_rerun(tmp_path, fake_generator):
+    out = run(tmp_path, "dataset=synth_face", "dataset.size=tiny")
+    assert out == tmp_path / "data" / "prepared" / "synth_face-tiny"
+    assert {p.name for p in out.iterdir()} == FILES  # unlabelled: no labels.npy
+    assert leftovers(out.parent) == []
+    p = load_prepared(out, verify=True)
+    m = p.manifest
+    assert m["format_version"] == 1 and m["source"] == "synthetic" and m["kind"] == "face"
+    assert m["sizes"] == {"train": 99, "val": 11, "test": 10}
+    assert m["provenance"]["generator"]["params"]["amplitude"] == 0.01
+    for s in ("train", "val", "test"):
+        x = p.split(s)
+        assert isinstance(x, np.memmap) and x.dtype == np.float32 and x.shape == (m["sizes"][s], 42, 3)
+        idx = p.source_index(s)
+        np.testing.assert_array_equal(np.asarray(x), FakeSynthetic("synth_face", 0).frames(idx))
+        assert p.ids(s) == [f"id{i // 30}/expr{(i // 30) % 2}/{i % 30:06d}" for i in idx]
+    # the test split is the runs rule, the union is everything
+    gen = FakeSynthetic("synth_face", 0)
+    want = np.flatnonzero(splits.runs_test(gen.frame_sequence, gen.frame_index, seed=0))
+    np.testing.assert_array_equal(p.source_index("test"), want)
+    allidx = np.concatenate([p.source_index(s) for s in ("train", "val", "test")])
+    np.testing.assert_array_equal(np.sort(allidx), np.arange(120))
+    # stats over train minus val, float64, std 0 → 1 (vertex 0 is fixed)
+    tr = np.asarray(p.split("train"), dtype=np.float64)
+    np.testing.assert_allclose(p.mean, tr.mean(0), rtol=0, atol=1e-7)
+    sd = tr.std(0)
+    sd[sd == 0] = 1
+    np.testing.assert_allclose(p.std, sd, rtol=1e-5, atol=1e-9)
+    assert np.all(p.std[0] == 1) and m["stats"]["std_zero_set_to_one"] == 3
+    np.testing.assert_array_equal(p.template_V, gen.template_V)
+    # checksums
+    for name, digest in m["files"].items():
+        from data_pipelines.mesh_io import sha256_file
+
+        assert sha256_file(out / name) == digest
+    assert set(m["files"]) == FILES - {"manifest.json"}
+    # dense ground truth from the manifest's generator parameters
+    fid = np.array([0, 5, 7])
+    bary = np.array([[1, 0, 0], [0.2, 0.3, 0.5], [1 / 3, 1 / 3, 1 / 3]])
+    gt = dense_ground_truth(p, "test", fid, bary)
+    assert gt.shape == (10, 3, 3) and gt.dtype == np.float64
+    np.testing.assert_allclose(gt[:, 0], np.asarray(p.split("test"))[:, p.F[0, 0]], atol=1e-6)
+    # byte-identical rerun
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    run(tmp_path, "dataset=synth_face", "dataset.size=tiny")
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    # a different seed changes the split; validation 'last' takes the tail of train
+    out2 = run(tmp_path, "dataset=synth_face", "dataset.size=tiny", "dataset.val=last", "paths.prepared=${paths.data}/v")
+    q = load_prepared(out2)
+    tv = np.sort(np.concatenate([q.source_index("train"), q.source_index("val")]))
+    np.testing.assert_array_equal(q.source_index("val"), tv[-11:])
+
+
+def test_load_prepared_errors(tmp_path, fake_generator):
+    out = run(tmp_path, "dataset=synth_face", "dataset.size=tiny")
+    (out / "val.npy").unlink()
+    with pytest.raises(UserError, match="val.npy: prepared dataset file missing"):
+        load_prepared(out)
+    out = run(tmp_path, "dataset=synth_face", "dataset.size=tiny")
+    np.save(out / "test.npy", np.zeros((3, 42, 3), np.float32))
+    with pytest.raises(UserError, match=r"test.npy: shape \(3, 42, 3\) dtype float32, expected \(10, 42, 3\)"):
+        load_prepared(out)
+    out = run(tmp_path, "dataset=synth_face", "dataset.size=tiny")
+    a = np.load(out / "train.npy")
+    a[0, 0, 0] += 1
+    np.save(out / "train.npy", a)
+    load_prepared(out)  # shapes fine
+    with pytest.raises(UserError, match="train.npy: sha256 .* does not match"):
+        load_prepared(out, verify=True)
+    with pytest.raises(UserError, match="not found"):
+        load_prepared(tmp_path / "nope")
+
+
+# ----------------------------------------------------------------------------------- real formats
+
+def test_prepare_coma_interpolation_sorted_and_extrapolation(tmp_path):
+    rels = write_coma(tmp_path / "coma", frames=40, seed=1)  # 240 files, created in shuffled order
+    out = run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=full")
+    p = load_prepared(out, verify=True)
+    test_ids = [r for i, r in enumerate(rels) if i % 100 < 10]
+    assert p.ids("test") == test_ids and len(test_ids) == 30
+    assert len(p.ids("val")) == 21 and len(p.ids("train")) == 189
+    assert sorted(p.ids("train") + p.ids("val") + p.ids("test")) == rels
+    V, F = small_template()
+    k = 13
+    s, e, t = 0, 1, 14  # rels[13]: subject 0, expression 0, frame 14 → recompute from the id
+    subj, ex, fname = p.ids("test")[k].split("/")
+    s, e, t = [x.split("/")[0] for x in [subj]].__len__() - 1, EXPRESSIONS.index(ex), int(fname.split(".")[1])
+    s = sorted({r.split("/")[0] for r in rels}).index(subj)
+    np.testing.assert_allclose(p.split("test")[k], coma_mesh(V, s, e, t), atol=1e-6)
+    np.testing.assert_array_equal(p.F, F)
+    assert p.labels is None and p.manifest["split"]["method"] == "interpolation"
+    assert sorted(p.manifest["provenance"]["inputs_sha256"]) == rels
+    full = p
+    # size tiny on real data: strided subsets of the full-size split (cap 200 meshes)
+    p = load_prepared(run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=tiny"))
+    assert p.manifest["split"]["subset"]["stride"] == 2 and p.root.name == "coma-tiny"
+    assert p.ids("test") == full.ids("test")[::2] and p.ids("train") == full.ids("train")[::2]
+    assert len(p.ids("val")) == 9 and set(p.ids("val")) <= set(full.ids("val"))
+    out = run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=full",
+              "dataset.split=extrapolation", "dataset.test_expression=cheeks_in")
+    p = load_prepared(out)
+    assert len(p.ids("test")) == 120 and all("/cheeks_in/" in i for i in p.ids("test"))
+    assert not any("/cheeks_in/" in i for i in p.ids("train") + p.ids("val"))
+
+
+def test_prepare_dfaust_sequences_labels(tmp_path):
+    write_dfaust(tmp_path / "df")
+    V, _ = small_template()
+    np.save(tmp_path / "labels.npy", body_labels(V))
+    args = ("dataset=dfaust", f"dataset.root={tmp_path / 'df'}", "dataset.size=full",
+            "dataset.files=[registrations_f.hdf5]", f"dataset.labels={tmp_path / 'labels.npy'}")
+    out = run(tmp_path, *args)
+    p = load_prepared(out, verify=True)
+    assert (out / "labels.npy").is_file() and p.labels.shape == (42,) and len(np.unique(p.labels)) == 6
+    m = p.manifest
+    assert m["split"]["method"] == "sequences" and m["split"]["ours"] and "ours" in m["split"]["note"]
+    test_seqs = {i.split("/")[0] for i in p.ids("test")}
+    train_seqs = {i.split("/")[0] for i in p.ids("train") + p.ids("val")}
+    assert test_seqs and not (test_seqs & train_seqs)
+    assert sum(m["sizes"].values()) == sum(DFAUST_SEQS.values())
+    assert list(m["provenance"]["inputs_sha256"]) == [f"{(tmp_path / 'df' / 'registrations_f.hdf5').relative_to(Path.cwd()) if (tmp_path / 'df').is_relative_to(Path.cwd()) else tmp_path / 'df' / 'registrations_f.hdf5'}"]
+    # parts=10 cannot come from 6 labels
+    with pytest.raises(UserError, match="dataset.parts=10"):
+        run(tmp_path, *args, "dataset.parts=10")
+    # runs split on DFAUST
+    p = load_prepared(run(tmp_path, *args, "dataset.split=runs"))
+    ids = p.ids("test")  # 47 frames: one run of 10 consecutive frames of one sequence
+    assert len(ids) == 10 and len({i.split("/")[0] for i in ids}) == 1
+    frames = [int(i.split("/")[1]) for i in ids]
+    assert frames == list(range(frames[0], frames[0] + 10))
+
+
+def test_prepare_npy_given(tmp_path):
+    write_npy(tmp_path / "n")
+    out = run(tmp_path, "dataset=npy", f"dataset.root={tmp_path / 'n'}", "dataset.val=last")
+    p = load_prepared(out, verify=True)
+    assert p.ids("test") == [f"test/{i:06d}" for i in range(6)]
+    assert p.ids("val") == [f"train/{i:06d}" for i in range(27, 30)]
+    np.testing.assert_allclose(p.split("train"), np.load(tmp_path / "n" / "train.npy")[:27], atol=1e-7)
+    assert p.split("train").dtype == np.float32
+
+
+# -------------------------------------------------------------------------------------- bad input
+
+def test_bad_inputs_leave_nothing(tmp_path):
+    prepared_dir = tmp_path / "data" / "prepared"
+    with pytest.raises(UserError, match="dataset.root is required"):
+        run(tmp_path, "dataset=coma")
+    with pytest.raises(UserError, match="dataset.root=.*folder not found"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'nowhere'}")
+    rels = write_coma(tmp_path / "coma", frames=3)
+    V, F = small_template()
+    good = run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}")
+    before = {f.name: f.read_bytes() for f in good.iterdir()}
+    # NaN in the last mesh: fails after most of the folder was written → old folder kept, no temp left
+    Vn = V.copy()
+    Vn[1] = [np.inf, 0, 0]
+    write_ply_file(tmp_path / "coma" / rels[-1], Vn, F)
+    with pytest.raises(UserError, match=f"{rels[-1].split('/')[-1]}: field 'vertex' has non-finite"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}")
+    assert {f.name: f.read_bytes() for f in good.iterdir()} == before
+    assert leftovers(prepared_dir) == []
+    # vertex count differs from the template
+    write_ply_file(tmp_path / "coma" / rels[-1], V[:40], F[:5])
+    with pytest.raises(UserError, match="has 40 vertices, the template has 42"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "paths.prepared=${paths.data}/x")
+    assert not (tmp_path / "data" / "x").exists() and leftovers(tmp_path / "data") == []
+    write_ply_file(tmp_path / "coma" / rels[-1], V, F)
+    # empty split, unknown option values
+    with pytest.raises(UserError, match="dataset.split=given"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.split=given")
+    with pytest.raises(UserError, match="dataset.split='bogus'"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.split=bogus")
+    with pytest.raises(UserError, match="dataset.size='huge'"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=huge")
+    with pytest.raises(UserError, match=r"labels.npy: dataset.labels has shape \(41,\)"):
+        np.save(tmp_path / "labels.npy", np.zeros(41, np.int64))
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", f"dataset.labels={tmp_path / 'labels.npy'}")
+    # unknown dataset option / dataset: Hydra's own errors
+    with pytest.raises((HydraException, OmegaConfBaseException), match="bogus_option"):
+        make_cfg(tmp_path, "dataset=coma", "dataset.bogus_option=1")
+    with pytest.raises(HydraException, match="no_such_dataset"):
+        make_cfg(tmp_path, "dataset=no_such_dataset")
+    # truncated HDF5
+    p = write_dfaust(tmp_path / "df")
+    p.write_bytes(p.read_bytes()[:1000])
+    with pytest.raises(UserError, match="registrations_f.hdf5"):
+        run(tmp_path, "dataset=dfaust", f"dataset.root={tmp_path / 'df'}", "dataset.files=[registrations_f.hdf5]",
+            "dataset.labels=null")
+    assert sorted(q.name for q in prepared_dir.iterdir()) == [good.name]
+
+
+# ------------------------------------------------------------------------------------- entry point
+
+def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", "data_pipelines.prepare", *_absent_groups(), *args], cwd=cwd, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def test_cli_exit_codes_and_clean_cwd(tmp_path):
+    work = tmp_path / "work"
+    work.mkdir()
+    write_npy(tmp_path / "n")
+    r = _cli(work, "dataset=npy", f"dataset.root={tmp_path / 'n'}", "dataset.size=full")
+    assert r.returncode == 0, r.stderr
+    assert "prepared data/prepared/npy-full" in r.stdout
+    assert sorted(p.name for p in work.iterdir()) == ["data"]  # no outputs/, .hydra/, *.log
+    assert sorted(p.name for p in (work / "data" / "prepared").iterdir()) == ["npy-full"]
+    load_prepared(work / "data" / "prepared" / "npy-full", verify=True)
+    r = _cli(work, "dataset=coma", f"dataset.root={tmp_path / 'missing'}")
+    assert r.returncode == 2
+    assert r.stderr.strip().splitlines()[-1] == f"error: dataset.root={tmp_path / 'missing'}: folder not found"
+    assert sorted(p.name for p in (work / "data" / "prepared").iterdir()) == ["npy-full"]
+
+
+# ------------------------------------------------------------------------- real procedural datasets
+
+@pytest.mark.slow
+@pytest.mark.parametrize("name", ["synth_face", "synth_body"])
+def test_prepare_real_synthetic_tiny(tmp_path, name):
+    pytest.importorskip("data_pipelines.synthetic.face" if name == "synth_face" else "data_pipelines.synthetic.body")
+    out = run(tmp_path, f"dataset={name}", "dataset.size=tiny")
+    p = load_prepared(out, verify=True)
+    n = sum(p.manifest["sizes"].values())
+    assert n <= 200 and len(p.template_V) <= 600
+    assert abs(p.manifest["sizes"]["test"] - 0.1 * n) <= 10
+    assert (p.labels is not None) == (name == "synth_body")
+    if name == "synth_body":
+        assert len(np.unique(p.labels)) == 6 and len(p.part_names) == 6
+    fid = np.arange(4)
+    bary = np.tile([[1.0, 0, 0]], (4, 1))
+    gt = dense_ground_truth(p, "val", fid, bary, rows=[0, 1])
+    np.testing.assert_allclose(gt, np.asarray(p.split("val")[:2])[:, p.F[fid, 0]], atol=1e-5)
+    # vertex order of template.ply = the generator's
+    from data_pipelines.sources.synthetic import generate
+
+    d = generate(name, "tiny", int(p.manifest["provenance"]["generator"]["seed"]), p.manifest["provenance"]["generator"]["parts"])
+    np.testing.assert_array_equal(p.template_V, d.template_V)
+    with pytest.raises(UserError, match="only for synthetic"):
+        q = prepared_mod.PreparedDataset(root=out, manifest={**p.manifest, "source": "coma"}, template_V=p.template_V,
+                                         F=p.F, labels=None, mean=p.mean, std=p.std)
+        dense_ground_truth(q, "test", fid, bary)

@@ -1,0 +1,270 @@
+"""Real-format loaders on tiny fixture files written in exactly the real layouts.
+
+The writers here are also used by test_prepare.py.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+from data_pipelines.errors import UserError
+from data_pipelines.sources import open_source
+from data_pipelines.sources.coma import ply_vertices
+
+SUBJECTS = ["FaceTalk_170725_00137_TA", "FaceTalk_170728_03272_TA", "FaceTalk_170731_00024_TA"]
+EXPRESSIONS = ["bareteeth", "cheeks_in"]
+
+
+def small_template(subdivisions: int = 1):
+    import trimesh
+
+    m = trimesh.creation.icosphere(subdivisions=subdivisions, radius=0.09)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def write_ply_file(path: Path, V, F, vertex_type: str = "float", ascii: bool = False) -> None:
+    """A PLY as COMA ships them (binary little endian; float x/y/z; uchar/int face lists)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    head = f"ply\nformat {'ascii' if ascii else 'binary_little_endian'} 1.0\ncomment fixture\n" \
+           f"element vertex {len(V)}\nproperty {vertex_type} x\nproperty {vertex_type} y\nproperty {vertex_type} z\n" \
+           f"element face {len(F)}\nproperty list uchar int vertex_indices\nend_header\n"
+    if ascii:
+        body = "".join(f"{x!r} {y!r} {z!r}\n" for x, y, z in np.asarray(V, dtype=np.float64).tolist())
+        body += "".join(f"3 {a} {b} {c}\n" for a, b, c in np.asarray(F).tolist())
+        path.write_text(head + body)
+        return
+    vt = "<f4" if vertex_type == "float" else "<f8"
+    faces = np.empty(len(F), dtype=[("n", "u1"), ("i", "<i4", (3,))])
+    faces["n"], faces["i"] = 3, F
+    path.write_bytes(head.encode() + np.asarray(V, dtype=vt).tobytes() + faces.tobytes())
+
+
+def coma_mesh(V, s: int, e: int, t: int) -> np.ndarray:
+    return V * (1 + 0.02 * s) + np.array([0.001 * e, 0.0, 0.002 * t]) + 0.003 * np.sin(5 * V[:, :1] + t)
+
+
+def write_coma(root: Path, frames: int = 4, seed: int = 0) -> list[str]:
+    """3 subjects × 2 expressions × ``frames`` frames, files created in shuffled order."""
+    V, F = small_template()
+    rels = [(s, e, t) for s in range(len(SUBJECTS)) for e in range(len(EXPRESSIONS)) for t in range(1, frames + 1)]
+    for k in np.random.default_rng(seed).permutation(len(rels)):
+        s, e, t = rels[k]
+        ex = EXPRESSIONS[e]
+        write_ply_file(root / SUBJECTS[s] / ex / f"{ex}.{t:06d}.ply", coma_mesh(V, s, e, t), F)
+    return sorted(f"{SUBJECTS[s]}/{EXPRESSIONS[e]}/{EXPRESSIONS[e]}.{t:06d}.ply" for s, e, t in rels)
+
+
+DFAUST_SEQS = {"50004_hips": 12, "50004_knees": 9, "50020_hips": 15, "50020_punching": 11}
+
+
+def body_labels(V) -> np.ndarray:
+    return (np.digitize(V[:, 2], [-0.03, 0.03]) * 2 + (V[:, 0] > 0)).astype(np.int64)  # 6 labels
+
+
+def dfaust_frames(V, key: str, T: int) -> np.ndarray:
+    """(T, V, 3) frames of a fixture sequence."""
+    k = sum(map(ord, key)) % 7
+    t = np.arange(T)[:, None, None]
+    return (V[None] * (1 + 0.01 * k) + 0.004 * np.sin(0.5 * t + V[None, :, :1] * 10)).astype(np.float32)
+
+
+def write_dfaust(root: Path, name: str = "registrations_f.hdf5", seqs=None, faces=True) -> Path:
+    import h5py
+
+    V, F = small_template()
+    root.mkdir(parents=True, exist_ok=True)
+    path = root / name
+    with h5py.File(path, "w") as h:
+        if faces:
+            h["faces"] = F.astype(np.int32)
+        for key, T in (seqs or DFAUST_SEQS).items():
+            h[key] = dfaust_frames(V, key, T).transpose(1, 2, 0)  # stored (V, 3, T)
+    return path
+
+
+def write_npy(root: Path, n_train: int = 30, n_test: int = 6) -> None:
+    import trimesh
+
+    V, F = small_template()
+    root.mkdir(parents=True, exist_ok=True)
+    trimesh.Trimesh(V, F, process=False).export(root / "template.obj")
+    rng = np.random.default_rng(0)
+    np.save(root / "train.npy", (V[None] + 0.001 * rng.standard_normal((n_train, len(V), 3))).astype(np.float64))
+    np.save(root / "test.npy", (V[None] + 0.001 * rng.standard_normal((n_test, len(V), 3))).astype(np.float32))
+
+
+def cfg(**kw):
+    base = {"name": "x", "kind": "face", "size": "full", "template": None, "labels": None, "part_names": None}
+    base.update(kw)
+    return OmegaConf.create(base)
+
+
+# --------------------------------------------------------------------------------------------- COMA
+
+def test_coma_sorted_order_and_values(tmp_path):
+    rels = write_coma(tmp_path / "coma")
+    src = open_source(cfg(source="coma", root=str(tmp_path / "coma")))
+    assert src.ids == rels
+    assert len(src.sequence_names) == 6 and src.frame.tolist()[:4] == [0, 1, 2, 3]
+    assert set(src.groups) == set(EXPRESSIONS)
+    V, F = small_template()
+    x = src.read(np.arange(len(src)))
+    assert x.dtype == np.float32 and x.shape == (24, len(V), 3)
+    s, e, t = 1, 1, 3
+    k = rels.index(f"{SUBJECTS[s]}/{EXPRESSIONS[e]}/{EXPRESSIONS[e]}.{t:06d}.ply")
+    np.testing.assert_allclose(x[k], coma_mesh(V, s, e, t), atol=1e-7)
+    np.testing.assert_array_equal(src.F, F)
+    prov = src.provenance()
+    assert sorted(prov["inputs_sha256"]) == rels
+
+
+def test_ply_reader_variants(tmp_path):
+    V, F = small_template()
+    write_ply_file(tmp_path / "d.ply", V, F, vertex_type="double")
+    Vd, n = ply_vertices((tmp_path / "d.ply").read_bytes(), "d.ply")
+    np.testing.assert_array_equal(Vd, V)
+    write_ply_file(tmp_path / "a.ply", V, F, ascii=True)
+    assert ply_vertices((tmp_path / "a.ply").read_bytes(), "a.ply") is None  # → trimesh fallback
+    data = (tmp_path / "d.ply").read_bytes()
+    with pytest.raises(UserError, match="truncated"):
+        ply_vertices(data[:200], "d.ply")
+
+
+def test_coma_ascii_fallback_and_template_file(tmp_path):
+    write_coma(tmp_path / "c", frames=1)
+    V, F = small_template()
+    one = tmp_path / "c" / SUBJECTS[0] / "bareteeth" / "bareteeth.000001.ply"
+    write_ply_file(one, V + 0.5, F, ascii=True)
+    write_ply_file(tmp_path / "tmpl.ply", V, F, vertex_type="double")
+    src = open_source(cfg(source="coma", root=str(tmp_path / "c"), template=str(tmp_path / "tmpl.ply")))
+    np.testing.assert_array_equal(src.template_V, V)
+    np.testing.assert_allclose(src.read([0])[0], V + 0.5, atol=1e-6)
+
+
+def test_coma_bad_inputs(tmp_path):
+    with pytest.raises(UserError, match="dataset.root=.*folder not found"):
+        open_source(cfg(source="coma", root=str(tmp_path / "missing")))
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(UserError, match="no meshes found"):
+        open_source(cfg(source="coma", root=str(tmp_path / "empty")))
+    rels = write_coma(tmp_path / "c", frames=2)
+    V, F = small_template()
+    bad = tmp_path / "c" / rels[5]
+    write_ply_file(bad, V[:-2], F[:10])
+    src = open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    with pytest.raises(UserError, match=f"{bad.name}: field 'vertex' has {len(V) - 2} vertices, the template has {len(V)}"):
+        src.read(np.arange(len(src)))
+    Vn = V.copy()
+    Vn[3, 1] = np.nan
+    write_ply_file(bad, Vn, F)
+    with pytest.raises(UserError, match=f"{bad.name}: .*non-finite"):
+        src.read(np.arange(len(src)))
+
+
+# ------------------------------------------------------------------------------------------- DFAUST
+
+def dcfg(root, **kw):
+    return cfg(source="dfaust", kind="body", root=str(root), files=["registrations_f.hdf5"], **kw)
+
+
+def test_dfaust_layout_transpose_and_streaming(tmp_path):
+    write_dfaust(tmp_path)
+    V, F = small_template()
+    np.save(tmp_path / "labels.npy", body_labels(V))
+    src = open_source(dcfg(tmp_path, labels=str(tmp_path / "labels.npy")))
+    keys = sorted(DFAUST_SEQS)
+    assert src.sequence_names == keys and len(src) == sum(DFAUST_SEQS.values())
+    assert src.ids[0] == f"{keys[0]}/000000"
+    assert sorted(set(src.groups)) == ["hips", "knees", "punching"]
+    np.testing.assert_array_equal(src.F, F)
+    assert src.labels.shape == (len(V),) and src.labels.dtype == np.int64
+    # a read that crosses sequences with gaps
+    idx = np.array([0, 3, 11, 12, 14, 30, 40])
+    x = src.read(idx)
+    want = np.concatenate([dfaust_frames(V, k, DFAUST_SEQS[k]) for k in keys])[idx]
+    np.testing.assert_array_equal(x, want)
+    np.testing.assert_array_equal(src.template_V, want[0].astype(np.float64))
+    src.close()
+
+
+def test_dfaust_bad_inputs(tmp_path):
+    V, F = small_template()
+    with pytest.raises(UserError, match="registrations_f.hdf5: DFAUST file not found"):
+        open_source(dcfg(tmp_path))
+    # truncated file
+    p = write_dfaust(tmp_path / "t")
+    p.write_bytes(p.read_bytes()[: p.stat().st_size // 3])
+    with pytest.raises(UserError, match="registrations_f.hdf5"):
+        s = open_source(dcfg(tmp_path / "t"))
+        s.read(np.arange(len(s)))
+    # missing faces key
+    write_dfaust(tmp_path / "nf", faces=False)
+    with pytest.raises(UserError, match="key 'faces' missing"):
+        open_source(dcfg(tmp_path / "nf"))
+    # wrong key name / wrong layout (T, V, 3 instead of V, 3, T)
+    import h5py
+
+    write_dfaust(tmp_path / "wk")
+    with h5py.File(tmp_path / "wk" / "registrations_f.hdf5", "a") as h:
+        h["poses"] = np.zeros((4, 72))
+    with pytest.raises(UserError, match="unexpected key 'poses'"):
+        open_source(dcfg(tmp_path / "wk"))
+    write_dfaust(tmp_path / "wl")
+    with h5py.File(tmp_path / "wl" / "registrations_f.hdf5", "a") as h:
+        h["50099_hips"] = np.zeros((5, len(V), 3), np.float32)
+    with pytest.raises(UserError, match="key '50099_hips' has shape"):
+        open_source(dcfg(tmp_path / "wl"))
+    # vertex count differs from the template
+    write_dfaust(tmp_path / "vc")
+    with h5py.File(tmp_path / "vc" / "registrations_f.hdf5", "a") as h:
+        h["50099_hips"] = np.zeros((len(V) - 1, 3, 4), np.float32)
+    s = open_source(dcfg(tmp_path / "vc"))
+    with pytest.raises(UserError, match=f"key '50099_hips' has {len(V) - 1} vertices, the template has {len(V)}"):
+        s.read(np.arange(len(s)))
+    # NaN frame
+    write_dfaust(tmp_path / "nan")
+    with h5py.File(tmp_path / "nan" / "registrations_f.hdf5", "a") as h:
+        d = h["50020_hips"]
+        a = d[()]
+        a[2, 1, 4] = np.inf
+        d[...] = a
+    s = open_source(dcfg(tmp_path / "nan"))
+    with pytest.raises(UserError, match="key '50020_hips' frame 4: non-finite"):
+        s.read(np.arange(len(s)))
+    # labels of the wrong length
+    write_dfaust(tmp_path / "lab")
+    np.save(tmp_path / "lab" / "labels.npy", np.zeros(len(V) + 3, np.int64))
+    with pytest.raises(UserError, match=r"labels.npy: dataset.labels has shape \(45,\), expected \(42,\)"):
+        open_source(dcfg(tmp_path / "lab", labels=str(tmp_path / "lab" / "labels.npy")))
+    # mandatory labels not set
+    c = dcfg(tmp_path / "lab")
+    c.labels = "???"
+    with pytest.raises(UserError, match="dataset.labels is required"):
+        open_source(c)
+
+
+# ---------------------------------------------------------------------------------------------- npy
+
+def test_npy_given_split_and_bad_shapes(tmp_path):
+    write_npy(tmp_path / "n")
+    src = open_source(cfg(source="npy", root=str(tmp_path / "n")))
+    assert len(src) == 36 and src.ids[30] == "test/000000"
+    assert (src.given == "test").sum() == 6
+    x = src.read(np.array([1, 31]))
+    np.testing.assert_allclose(x[0], np.load(tmp_path / "n" / "train.npy")[1], atol=1e-7)
+    V, _ = small_template()
+    np.save(tmp_path / "n" / "test.npy", np.zeros((3, len(V) + 1, 3), np.float32))
+    with pytest.raises(UserError, match=r"test.npy: meshes have 43 vertices, the template .* has 42"):
+        open_source(cfg(source="npy", root=str(tmp_path / "n")))
+    a = np.zeros((3, len(V), 3), np.float32)
+    a[1, 0, 0] = np.nan
+    np.save(tmp_path / "n" / "test.npy", a)
+    s = open_source(cfg(source="npy", root=str(tmp_path / "n")))
+    with pytest.raises(UserError, match="test.npy: row 1: field 'vertex' has non-finite"):
+        s.read(np.arange(len(s)))
+    c = cfg(source="npy", root="???")
+    with pytest.raises(UserError, match="dataset.root is required"):
+        open_source(c)
