@@ -23,8 +23,10 @@ described in ``notes/peers.md`` §2.1; this is an independent implementation):
   to a tetrahedron instead of vanishing (COMA's eyeballs vanish at level 4 in the peers' pickle);
   only if no valid collapse remains does the smallest component that fits the remaining excess
   get removed whole (logged in ``Hierarchy.notes``).
-* **Up-sampling**: each fine vertex's nearest point on the coarse surface
-  (``igl.point_mesh_squared_distance``) and its barycentric weights in that face, clipped to ≥ 0
+* **Up-sampling**: each fine vertex's nearest point on the coarse surface of its own connected
+  component (``igl.point_mesh_squared_distance``; the peers search the whole coarse mesh, so e.g.
+  COMA eyeball vertices can take weights from the eyelids) and its barycentric weights in that
+  face, clipped to ≥ 0
   and renormalised (the peers solve an unconstrained least-squares system instead, which gives
   weights outside [0, 1] and row sums ≠ 1); kept vertices get identity rows.
 * **Neighbourhoods** (LSA-Conv / SIS ``get_adj_trigs`` convention, ``notes/reference_code.md``
@@ -56,7 +58,7 @@ from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import atomic_dir, check_mesh_arrays, save_json, sha256_arrays
 
 #: bump when the algorithm changes, so cached hierarchies are rebuilt
-ALGORITHM_VERSION = 1
+ALGORITHM_VERSION = 2
 #: neighbourhood width: self + 8 neighbours
 K_NEIGHBOURS = 9
 NEIGHBOUR_ORDER = "self, then the first 8 1-ring neighbours in ascending vertex id; padding = n_l"
@@ -323,41 +325,61 @@ def down_matrix(kept: np.ndarray, n_fine: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(m), (np.arange(m), kept)), shape=(m, n_fine))
 
 
-def up_matrix(V_fine: np.ndarray, kept: np.ndarray, V_coarse: np.ndarray, F_coarse: np.ndarray) -> sp.csr_matrix:
-    """U (n_fine × n_coarse): convex barycentric weights of the nearest coarse surface point.
+def _component_labels(F: np.ndarray, n: int) -> np.ndarray:
+    e = np.asarray(F, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
+    return sp.csgraph.connected_components(g, directed=False)[1]
 
-    Kept vertices get identity rows; other rows have ≤ 3 non-zeros, ≥ 0, summing to 1.
-    """
+
+def _nearest_weights(P: np.ndarray, Vc: np.ndarray, Fc: np.ndarray):
+    """Nearest point of each P on (Vc, Fc) → (face corner ids (k, 3), convex weights (k, 3))."""
     import igl
 
+    _, I, C = igl.point_mesh_squared_distance(np.ascontiguousarray(P), Vc, Fc)
+    tri = Fc[I]
+    A, B, Cc = (np.ascontiguousarray(Vc[tri[:, k]]) for k in range(3))
+    w = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
+    w = np.where(np.isfinite(w), w, 0.0)
+    w[~(w > 1e-12)] = 0.0  # clip (and drop round-off weights)
+    s = w.sum(1)
+    bad = s <= 1e-300  # degenerate face: fall back to its nearest corner
+    if bad.any():
+        d = np.linalg.norm(Vc[tri[bad]] - P[bad, None, :], axis=2)
+        w[bad] = 0.0
+        w[np.flatnonzero(bad), d.argmin(1)] = 1.0
+        s = w.sum(1)
+    return tri, w / s[:, None]
+
+
+def up_matrix(V_fine: np.ndarray, kept: np.ndarray, V_coarse: np.ndarray, F_coarse: np.ndarray,
+              F_fine: np.ndarray | None = None) -> sp.csr_matrix:
+    """U (n_fine × n_coarse): convex barycentric weights of the nearest coarse surface point.
+
+    Kept vertices get identity rows; other rows have ≤ 3 non-zeros, ≥ 0, summing to 1. With
+    ``F_fine`` the nearest point is searched on the coarse faces of the vertex's own connected
+    component (so an eyeball vertex never takes weights from the head surface next to it; the
+    peers search the whole coarse mesh); a component without coarse faces uses the whole mesh.
+    """
     n, m = len(V_fine), len(kept)
     is_kept = np.zeros(n, bool)
     is_kept[kept] = True
     rest = np.flatnonzero(~is_kept)
-    rows = [kept]
-    cols = [np.arange(m)]
-    vals = [np.ones(m)]
+    rows, cols, vals = [kept], [np.arange(m)], [np.ones(m)]
+    Vc = np.ascontiguousarray(V_coarse, dtype=np.float64)
+    Fc = np.ascontiguousarray(F_coarse, dtype=np.int64)
     if len(rest):
-        P = np.ascontiguousarray(V_fine[rest])
-        Vc = np.ascontiguousarray(V_coarse, dtype=np.float64)
-        Fc = np.ascontiguousarray(F_coarse, dtype=np.int64)
-        _, I, C = igl.point_mesh_squared_distance(P, Vc, Fc)
-        tri = Fc[I]
-        A, B, Cc = (np.ascontiguousarray(Vc[tri[:, k]]) for k in range(3))
-        w = igl.barycentric_coordinates(np.ascontiguousarray(C), A, B, Cc)
-        w = np.where(np.isfinite(w), w, 0.0)
-        w[~(w > 1e-12)] = 0.0  # clip (and drop round-off weights)
-        s = w.sum(1)
-        bad = s <= 1e-300  # degenerate face: fall back to its nearest corner
-        if bad.any():
-            d = np.linalg.norm(Vc[tri[bad]] - P[bad, None, :], axis=2)
-            w[bad] = 0.0
-            w[np.flatnonzero(bad), d.argmin(1)] = 1.0
-            s = w.sum(1)
-        w /= s[:, None]
-        rows.append(np.repeat(rest, 3))
-        cols.append(tri.ravel())
-        vals.append(w.ravel())
+        if F_fine is not None:
+            lab = _component_labels(F_fine, n)
+            face_lab = lab[kept][Fc[:, 0]]
+            groups = [(rest[lab[rest] == c], face_lab == c) for c in np.unique(lab[rest])]
+        else:
+            groups = [(rest, np.ones(len(Fc), bool))]
+        for sel, fmask in groups:
+            faces = Fc[fmask] if fmask.any() else Fc
+            tri, w = _nearest_weights(V_fine[sel], Vc, np.ascontiguousarray(faces))
+            rows.append(np.repeat(sel, 3))
+            cols.append(tri.ravel())
+            vals.append(w.ravel())
     U = sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, m))
     U.sum_duplicates()
     U.eliminate_zeros()
@@ -402,7 +424,7 @@ def build_hierarchy(V, F, factors=(4, 4, 4, 4), min_vertices: int = 16, where: s
         notes.extend(f"level {l + 1}: {s}" for s in level_notes)
         Vc = Vl[kept]
         down.append(down_matrix(kept, len(Vl)))
-        up.append(up_matrix(Vl, kept, Vc, Fc))
+        up.append(up_matrix(Vl, kept, Vc, Fc, Fl))
         level_V.append(Vc)
         faces.append(Fc)
         template_ids.append(template_ids[-1][kept])

@@ -162,6 +162,12 @@ def test_up_is_convex_and_reproduces_kept(coma):
                        np.stack([U.indices[U.indptr[r]:U.indptr[r] + 3] for r in rows[:50]]), axis=1)
         faces = {tuple(f) for f in np.sort(h.faces[l + 1], axis=1).tolist()}
         assert all(tuple(c) in faces for c in cols[:50].tolist())
+        # weights come from the vertex's own component (the eyeballs touch the head surface here)
+        lab = sp.csgraph.connected_components(
+            sp.coo_matrix((np.ones(3 * len(h.faces[l])), (h.faces[l].ravel(), np.roll(h.faces[l], 1, 1).ravel())),
+                          shape=(h.vertices[l],) * 2), directed=False)[1]
+        Uc = U.tocoo()
+        assert (lab[Uc.row] == lab[kept][Uc.col]).all()
 
 
 # --------------------------------------------------------------------------- neighbourhoods
