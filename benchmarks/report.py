@@ -1,0 +1,280 @@
+"""Regenerate results/ (tables, plots, README) from the runs' metrics.json.
+
+    python -m benchmarks.report --runs runs --out results --data data --size small
+    python -m benchmarks.report --no-runs --sweeps multirun --out results     # sweeps only
+
+Runs live at ``<runs>/<task>/<dataset>/<method>/`` (``metrics.json``, optional
+``qualitative.npz``); the expected set is ``benchmarks/stages/matrix.yaml``. By default a missing
+run is an error that names every missing run folder (what the DVC pipeline wants);
+``--allow-missing`` writes partial tables whose missing rows say ``missing``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+import yaml
+
+from benchmarks import paper, plots, tables
+from benchmarks.tables import Run
+from data_pipelines.errors import UserError, report_user_errors
+from data_pipelines.mesh_io import atomic_path
+
+MATRIX_FILE = Path(__file__).resolve().parent / "stages" / "matrix.yaml"
+RECONSTRUCTION, SUPER_RESOLUTION = "reconstruction", "super_resolution"
+REQUIRED = {
+    RECONSTRUCTION: ("l2_mm_mean", "l2_mm_per_mesh", "decoder_params", "continuous", "test_set_inference_s"),
+    SUPER_RESOLUTION: ("l2_mm_by_points",),
+}
+QUALITATIVE_METHODS = ("sis_local", "bci")
+
+
+def load_matrix(path: Path = MATRIX_FILE) -> dict[str, Any]:
+    """The experiment matrix (datasets, methods per task) shared with dvc.yaml."""
+    return yaml.safe_load(Path(path).read_text())["matrix"]
+
+
+def run_dir(runs_root: Path, task: str, dataset: str, method: str) -> Path:
+    return Path(runs_root) / task / dataset / method
+
+
+def load_metrics(path: Path, task: str) -> dict:
+    """Parse a run's metrics.json and check the fields the report reads (UserError names them)."""
+    try:
+        metrics = json.loads(Path(path).read_text())
+    except json.JSONDecodeError as exc:
+        raise UserError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(metrics, dict):
+        raise UserError(f"{path}: expected a JSON object")
+    absent = [k for k in REQUIRED[task] if k not in metrics]
+    if absent:
+        raise UserError(f"{path}: missing field(s) {', '.join(absent)}")
+    if task == SUPER_RESOLUTION:
+        byp = metrics["l2_mm_by_points"]
+        if not isinstance(byp, dict) or not set(tables.SR_POINTS) <= set(byp):
+            raise UserError(f"{path}: field 'l2_mm_by_points' must have keys {', '.join(tables.SR_POINTS)}")
+    value = metrics.get("l2_mm_mean")
+    if value is not None and not (isinstance(value, (int, float)) and math.isfinite(value)):
+        raise UserError(f"{path}: field 'l2_mm_mean' is not a finite number ({value!r})")
+    return metrics
+
+
+def collect_runs(runs_root: Path, task: str, datasets: Sequence[str], methods: Sequence[str],
+                 strict: bool = True) -> list[Run]:
+    """Runs of ``task`` for every dataset × method; missing ones raise (strict) or are marked."""
+    runs, missing = [], []
+    for ds in datasets:
+        for method in methods:
+            d = run_dir(runs_root, task, ds, method)
+            path = d / "metrics.json"
+            if path.is_file():
+                runs.append(Run(task, ds, method, str(d), load_metrics(path, task)))
+            else:
+                missing.append(str(d))
+                runs.append(Run(task, ds, method, str(d), None))
+    if missing and strict:
+        raise UserError(f"{len(missing)} {task} run folder(s) have no metrics.json: {', '.join(missing)} "
+                        "(run `dvc repro`, or pass --allow-missing for a partial report)")
+    return runs
+
+
+def load_qualitative(path: Path) -> dict | None:
+    """qualitative.npz (docs/contracts.md): pred, target (V,3) metres, faces (F,3), index, points."""
+    if not Path(path).is_file():
+        return None
+    with np.load(path) as z:
+        absent = [k for k in ("pred", "target", "faces") if k not in z.files]
+        if absent:
+            raise UserError(f"{path}: missing array(s) {', '.join(absent)}")
+        out = {k: np.asarray(z[k]) for k in z.files}
+    if out["pred"].shape != out["target"].shape or out["pred"].ndim != 2 or out["pred"].shape[1] != 3:
+        raise UserError(f"{path}: 'pred' {out['pred'].shape} and 'target' {out['target'].shape} must both be (V, 3)")
+    return out
+
+
+def spherical_item(dataset: str, data_root: Path, size: str) -> dict:
+    """The largest part of a dataset's template with its sphere (for the spherical figure)."""
+    from data_pipelines.mesh_io import read_mesh
+
+    sphere_path = Path(data_root) / "sphere" / f"{dataset}-{size}" / "sphere.npz"
+    template = Path(data_root) / "prepared" / f"{dataset}-{size}" / "template.ply"
+    for p in (sphere_path, template):
+        if not p.is_file():
+            raise UserError(f"{p}: not found (needed for the spherical-coordinates figure)")
+    V, F = read_mesh(template)
+    with np.load(sphere_path) as z:
+        if "part" not in z.files or "sphere" not in z.files:
+            raise UserError(f"{sphere_path}: needs arrays 'part' and 'sphere'")
+        part, sphere = np.asarray(z["part"]), np.asarray(z["sphere"], dtype=np.float64)
+    if len(part) != len(V) or sphere.shape != V.shape:
+        raise UserError(f"{sphere_path}: 'part' {part.shape} / 'sphere' {sphere.shape} do not match {template} ({len(V)} vertices)")
+    ids, counts = np.unique(part, return_counts=True)
+    pid = ids[np.argmax(counts)]
+    verts = np.flatnonzero(part == pid)
+    local = -np.ones(len(V), dtype=np.int64)
+    local[verts] = np.arange(len(verts))
+    faces = local[F]
+    faces = faces[(faces >= 0).all(axis=1)]
+    name = _part_name(sphere_path.parent / "quality.json", int(pid))
+    return {"dataset": dataset, "part_name": name, "V": V[verts], "F": faces, "sphere": sphere[verts]}
+
+
+def _part_name(quality_path: Path, pid: int) -> str:
+    try:
+        q = json.loads(Path(quality_path).read_text())
+        parts = q.get("parts", q) if isinstance(q, dict) else q
+        for i, p in enumerate(parts):
+            if p.get("part", p.get("part_id", i)) == pid and p.get("name"):
+                return str(p["name"])
+    except (OSError, ValueError, AttributeError, TypeError):
+        pass
+    return f"part {pid}"
+
+
+def find_sweeps(root: Path) -> list[Path]:
+    """Folders under ``root`` (itself included) whose sub-folders are sweep jobs."""
+    root = Path(root)
+    if not root.is_dir():
+        raise UserError(f"{root}: sweeps folder not found")
+    found = []
+    for d in [root, *sorted(p for p in root.rglob("*") if p.is_dir() and p.name != ".hydra")]:
+        if ".hydra" in d.parts[len(root.parts):]:
+            continue
+        if tables.sweep_job_dirs(d):
+            found.append(d)
+    return found
+
+
+def sweep_name(root: Path, sweep: Path) -> str:
+    rel = sweep.relative_to(root)
+    name = "_".join(rel.parts) if rel.parts else root.resolve().name
+    return "".join(c if c.isalnum() or c in "-_." else "-" for c in name)
+
+
+def report_sweeps(sweeps_root: Path, out_root: Path) -> list[Path]:
+    """sweep_<name>.csv + sweep_<name>.{png,pdf} for every sweep folder under ``sweeps_root``."""
+    out_root = Path(out_root)
+    written = []
+    sweeps = find_sweeps(sweeps_root)
+    if not sweeps:
+        raise UserError(f"{sweeps_root}: no sweep folders (folders of job folders with metrics.json) found")
+    for sweep in sweeps:
+        name = sweep_name(Path(sweeps_root), sweep)
+        df, swept = tables.sweep_frame(sweep)
+        df["sweep"] = name
+        written.append(tables.write_csv(df, out_root / "tables" / f"sweep_{name}.csv"))
+        written += plots.plot_sweep(df, swept, out_root / "plots" / f"sweep_{name}", name)
+    return written
+
+
+def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
+           strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None) -> list[Path]:
+    """Write every results/ file from the runs under ``runs_root``; returns the paths written."""
+    runs_root, out_root = Path(runs_root), Path(out_root)
+    matrix = matrix or load_matrix()
+    datasets = list(matrix["datasets"])
+    tab, fig = out_root / "tables", out_root / "plots"
+    written: list[Path] = []
+
+    recon = collect_runs(runs_root, RECONSTRUCTION, datasets, matrix["reconstruction_methods"], strict)
+    sr = collect_runs(runs_root, SUPER_RESOLUTION, datasets, matrix["super_resolution_methods"], strict)
+    written += tables.write_table1(tables.table1_frame(recon), tab)
+    sr_df = tables.super_resolution_frame(sr)
+    written += tables.write_super_resolution(sr_df, tab)
+    written += plots.plot_points_curves(sr_df, ["sis_local", "bci"], fig / "super_resolution",
+                                        "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
+    written += plots.plot_points_curves(sr_df, ["sis_local", "sis_wo_fusion"], fig / "ablation",
+                                        "Ablation: SIS with vs without feature fusion")
+
+    entries, missing_q = {}, []
+    for ds in datasets:
+        entries[ds] = {}
+        for m in QUALITATIVE_METHODS:
+            q = run_dir(runs_root, SUPER_RESOLUTION, ds, m) / "qualitative.npz"
+            entries[ds][m] = load_qualitative(q)
+            if entries[ds][m] is None:
+                missing_q.append(str(q))
+    if missing_q:
+        print(f"warning: qualitative figure incomplete, missing {', '.join(missing_q)}")
+    written += plots.plot_qualitative(entries, QUALITATIVE_METHODS, fig / "qualitative", missing_q)
+
+    if data_root is not None and size is not None:
+        items, quality = [], {}
+        for ds in datasets:
+            items.append(spherical_item(ds, data_root, size))
+            qpath = Path(data_root) / "sphere" / f"{ds}-{size}" / "quality.json"
+            if not qpath.is_file():
+                raise UserError(f"{qpath}: not found (needed for the parameterisation quality table)")
+            quality[ds] = json.loads(qpath.read_text())
+        written += plots.plot_spherical(items, fig / "spherical")
+        written += tables.write_quality(tables.quality_frame(quality), tab)
+    if sweeps_root is not None:
+        written += report_sweeps(sweeps_root, out_root)
+    written.append(write_readme(out_root, data_root is not None and size is not None))
+    return written
+
+
+README = """\
+# results/
+
+Generated by `python -m benchmarks.report` (the `report` stage of `dvc.yaml`) from the runs'
+`metrics.json`; do not edit by hand. Regenerate everything with `dvc repro` (default `quick`
+profile) or `dvc exp run -S profile=paper`; the profile each table used is printed above it.
+Our numbers are on the procedural datasets (synth_face stands in for COMA, synth_body for
+DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and its hardware
+(RTX 2080Ti + AMD 3700X), printed for scale only. Errors are in millimetres, times in seconds.
+
+| file | what it shows | made by |
+|---|---|---|
+| `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/reconstruction/<dataset>/<method>/metrics.json` |
+| `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/super_resolution/<dataset>/<method>/metrics.json` |
+| `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
+| `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset | `report` stage |
+| `plots/ablation.{png,pdf}` | L2 vs input points, SIS with vs without feature fusion | `report` stage |
+| `plots/qualitative.{png,pdf}` | per-vertex error colour maps of test mesh 0, SIS (local) vs BCI, 1000 input points | `report` stage, from each run's `qualitative.npz` |
+| `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
+| `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` (not a DVC stage) |
+| `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
+
+CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
+Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded, human views.
+"""
+
+
+def write_readme(out_root: Path, with_data: bool) -> Path:
+    path = Path(out_root) / "README.md"
+    with atomic_path(path) as tmp:
+        tmp.write_text(README, encoding="utf-8")
+    return path
+
+
+def main(argv: Sequence[str] | None = None) -> list[Path]:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__.splitlines()[0])
+    ap.add_argument("--runs", type=Path, default=Path("runs"), help="runs root: <runs>/<task>/<dataset>/<method>/")
+    ap.add_argument("--out", type=Path, default=Path("results"), help="output root (tables/, plots/, README.md)")
+    ap.add_argument("--data", type=Path, default=None, help="data root (sphere/, prepared/) for the spherical figure and quality table")
+    ap.add_argument("--size", default=None, help="dataset size of the prepared data (tiny|small|full)")
+    ap.add_argument("--sweeps", type=Path, default=None, help="also aggregate every sweep folder under this root")
+    ap.add_argument("--no-runs", action="store_true", help="only aggregate --sweeps")
+    ap.add_argument("--allow-missing", action="store_true", help="partial tables with 'missing' rows instead of an error")
+    args = ap.parse_args(argv)
+    if args.no_runs:
+        if args.sweeps is None:
+            ap.error("--no-runs needs --sweeps")
+        written = report_sweeps(args.sweeps, args.out)
+    else:
+        if (args.data is None) != (args.size is None):
+            ap.error("--data and --size go together")
+        written = report(args.runs, args.out, data_root=args.data, size=args.size,
+                         strict=not args.allow_missing, sweeps_root=args.sweeps)
+    for p in written:
+        print(p)
+    return written
+
+
+if __name__ == "__main__":
+    report_user_errors(main)()

@@ -1,0 +1,1 @@
+"""Small helpers run by dvc.yaml stages (see benchmarks/stages/launch.py)."""

@@ -1,0 +1,485 @@
+"""Result tables: build pandas frames from runs' metrics.json and write CSV / Markdown / LaTeX.
+
+All writers are atomic (``data_pipelines.mesh_io.atomic_path``). CSV holds plain numbers at full
+precision (missing values are empty cells and the row's ``status`` says ``missing``); Markdown and
+LaTeX are the human views of the same frame (fixed decimals, ✓/✗, the word "missing").
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import numpy as np
+import pandas as pd
+
+from benchmarks import paper
+from data_pipelines.mesh_io import atomic_path
+
+MISSING = "missing"
+SR_POINTS = ("500", "1000", "1500")
+SR_METHODS = ("sis_local", "sis_wo_fusion", "bci")
+
+TABLE1_COLUMNS = [
+    "dataset", "method", "continuous", "l2_mm", "time_s", "params",
+    "paper_l2_mm", "paper_time_s", "paper_params",
+    "l2_mm_ci95", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "total_params", "n_test",
+    "paper_dataset", "paper_continuous", "paper_hardware", "profile", "device", "status", "run_dir",
+]
+SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "n_test", "profile", "status", "run_dir"]
+
+
+# --------------------------------------------------------------------------------------------
+# statistics and metric access
+# --------------------------------------------------------------------------------------------
+def ci95(values: Sequence[float] | None) -> float:
+    """Half-width of the 95 % confidence interval of the mean (Student t), NaN below 2 values."""
+    if values is None:
+        return math.nan
+    x = np.asarray(list(values), dtype=np.float64)
+    x = x[np.isfinite(x)]
+    if len(x) < 2:
+        return math.nan
+    from scipy.stats import t
+
+    return float(t.ppf(0.975, len(x) - 1) * x.std(ddof=1) / math.sqrt(len(x)))
+
+
+def _num(value: Any) -> float:
+    try:
+        out = float(value)
+    except (TypeError, ValueError):
+        return math.nan
+    return out
+
+
+def profile_name(metrics: Mapping[str, Any]) -> str:
+    """The profile a run used (``metrics['profile']`` is a name or a config node with ``name``)."""
+    prof = metrics.get("profile")
+    if isinstance(prof, Mapping):
+        prof = prof.get("name")
+    return str(prof) if prof not in (None, "") else ""
+
+
+def device_name(metrics: Mapping[str, Any]) -> str:
+    """Where the timing was measured, if the run recorded it (``device`` or ``timing.device``)."""
+    for holder in (metrics, metrics.get("timing") if isinstance(metrics.get("timing"), Mapping) else {}):
+        dev = holder.get("device")
+        if isinstance(dev, Mapping):
+            dev = dev.get("name") or dev.get("type")
+        if dev:
+            return str(dev)
+    return ""
+
+
+def sr_point_value(metrics: Mapping[str, Any], points: str) -> tuple[float, float]:
+    """(L2 mm, CI95 half-width) at a nominal point count from ``l2_mm_by_points``.
+
+    Each entry is a number or an object with ``mean`` / ``l2_mm_mean`` and optionally
+    ``per_mesh`` / ``l2_mm_per_mesh`` (then the CI is computed from the per-mesh values).
+    """
+    entry = (metrics.get("l2_mm_by_points") or {}).get(points)
+    if isinstance(entry, Mapping):
+        mean = _num(entry.get("l2_mm_mean", entry.get("mean")))
+        per_mesh = entry.get("l2_mm_per_mesh", entry.get("per_mesh"))
+        return mean, ci95(per_mesh)
+    per_mesh = (metrics.get("l2_mm_per_mesh_by_points") or {}).get(points)
+    return _num(entry), ci95(per_mesh)
+
+
+# --------------------------------------------------------------------------------------------
+# frames
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class Run:
+    """One training/evaluation run: its identity and its metrics (None = missing)."""
+
+    task: str
+    dataset: str
+    method: str
+    run_dir: str
+    metrics: Mapping[str, Any] | None
+
+
+def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
+    """Table I (reconstruction): one row per dataset × method, ours beside the paper's."""
+    rows = []
+    for run in runs:
+        m = run.metrics or {}
+        ref = paper.paper_row(run.dataset, run.method)
+        per_mesh = m.get("l2_mm_per_mesh")
+        rows.append({
+            "dataset": run.dataset,
+            "method": run.method,
+            "continuous": bool(m["continuous"]) if "continuous" in m else (ref.continuous if ref else None),
+            "l2_mm": _num(m.get("l2_mm_mean")),
+            "time_s": _num(m.get("test_set_inference_s")),
+            "params": _num(m.get("decoder_params")),
+            "paper_l2_mm": ref.l2_mm if ref else math.nan,
+            "paper_time_s": ref.time_s if ref else math.nan,
+            "paper_params": ref.params if ref else math.nan,
+            "l2_mm_ci95": ci95(per_mesh),
+            "l2_mm_median": _num(m.get("l2_mm_median")),
+            "l2_mm_std": _num(m.get("l2_mm_std")),
+            "dense_l2_mm": _num(m.get("dense_l2_mm")),
+            "total_params": _num(m.get("total_params")),
+            "n_test": len(per_mesh) if per_mesh is not None else math.nan,
+            "paper_dataset": ref.dataset if ref else paper.PAPER_DATASET.get(run.dataset, ""),
+            "paper_continuous": ref.continuous if ref else None,
+            "paper_hardware": paper.HARDWARE if ref else "",
+            "profile": profile_name(m),
+            "device": device_name(m),
+            "status": "ok" if run.metrics is not None else MISSING,
+            "run_dir": run.run_dir,
+        })
+    df = pd.DataFrame(rows, columns=TABLE1_COLUMNS)
+    for col in ("params", "paper_params", "total_params", "n_test"):
+        df[col] = df[col].astype("Int64") if df[col].notna().all() else df[col]
+    return df
+
+
+def super_resolution_frame(runs: Iterable[Run], points: Sequence[str] = SR_POINTS) -> pd.DataFrame:
+    """Super-resolution: one row per dataset × method × nominal input points."""
+    rows = []
+    for run in runs:
+        m = run.metrics or {}
+        n_test = m.get("l2_mm_per_mesh")
+        for p in points:
+            l2, ci = sr_point_value(m, p)
+            rows.append({
+                "dataset": run.dataset, "method": run.method, "points": int(p),
+                "l2_mm": l2, "l2_mm_ci95": ci,
+                "n_test": len(n_test) if n_test is not None else math.nan,
+                "profile": profile_name(m),
+                "status": "ok" if run.metrics is not None and math.isfinite(l2) else MISSING,
+                "run_dir": run.run_dir,
+            })
+    return pd.DataFrame(rows, columns=SR_COLUMNS)
+
+
+QUALITY_FIRST = ["dataset", "part", "name", "method", "vertices", "faces", "flips"]
+
+
+def quality_frame(quality: Mapping[str, Any]) -> pd.DataFrame:
+    """Parameterisation quality, one row per dataset × part, from each dataset's quality.json.
+
+    ``quality`` maps dataset → the parsed quality.json: a list of per-part dicts, or a dict with
+    a ``parts`` list. Nested dicts are flattened with ``_`` (``angle_error_deg`` → ``…_mean``).
+    """
+    rows = []
+    for dataset, q in quality.items():
+        parts = q.get("parts", q) if isinstance(q, Mapping) else q
+        if isinstance(parts, Mapping):  # {part name: {...}}
+            parts = [{"name": k, **v} for k, v in parts.items()]
+        for i, part in enumerate(parts):
+            row = {"dataset": dataset, "part": part.get("part", part.get("part_id", i))}
+            row.update(_flatten(part, skip=("part", "part_id")))
+            rows.append(row)
+    df = pd.DataFrame(rows)
+    first = [c for c in QUALITY_FIRST if c in df.columns]
+    return df[first + [c for c in df.columns if c not in first]]
+
+
+def _flatten(d: Mapping[str, Any], prefix: str = "", skip: Sequence[str] = ()) -> dict:
+    out = {}
+    for k, v in d.items():
+        if k in skip:
+            continue
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flatten(v, f"{key}_"))
+        elif isinstance(v, (list, tuple)):
+            continue  # per-face arrays etc. are not table material
+        else:
+            out[key] = v
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# writers
+# --------------------------------------------------------------------------------------------
+def write_csv(df: pd.DataFrame, path: Path) -> Path:
+    """CSV with full-precision plain numbers; NaN → empty cell."""
+    with atomic_path(path) as tmp:
+        df.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
+    return Path(path)
+
+
+def fmt_number(value: Any, decimals: int = 3) -> str:
+    """Human cell: fixed decimals, ``missing`` for NaN/None."""
+    if value is None or (isinstance(value, float) and math.isnan(value)) or value is pd.NA:
+        return MISSING
+    if isinstance(value, (bool, np.bool_)):
+        return "✓" if value else "✗"
+    if isinstance(value, (int, np.integer)):
+        return f"{int(value):,}"
+    if isinstance(value, (float, np.floating)):
+        return f"{float(value):.{decimals}f}"
+    return str(value)
+
+
+def fmt_params_k(value: Any) -> str:
+    """The paper's style: 378000 → 378K."""
+    v = _num(value)
+    return MISSING if math.isnan(v) else f"{v / 1000:.0f}K"
+
+
+def fmt_mean_ci(mean: Any, ci: Any, decimals: int = 3) -> str:
+    m, c = _num(mean), _num(ci)
+    if math.isnan(m):
+        return MISSING
+    return f"{m:.{decimals}f} ± {c:.{decimals}f}" if math.isfinite(c) else f"{m:.{decimals}f}"
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str | None = None) -> str:
+    """A GitHub-flavoured Markdown table; ``align`` is one char per column (l/r/c)."""
+    align = align or "l" * len(header)
+    marks = {"l": ":---", "r": "---:", "c": ":---:"}
+    esc = lambda s: str(s).replace("|", "\\|")  # noqa: E731
+    lines = ["| " + " | ".join(esc(h) for h in header) + " |",
+             "|" + "|".join(marks[a] for a in align) + "|"]
+    lines += ["| " + " | ".join(esc(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines) + "\n"
+
+
+def latex_escape(text: Any) -> str:
+    s = str(text)
+    for a, b in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("$", r"\$"), ("#", r"\#"),
+                 ("_", r"\_"), ("{", r"\{"), ("}", r"\}"), ("~", r"\textasciitilde{}"), ("^", r"\^{}")):
+        s = s.replace(a, b)
+    return s.replace("±", r"$\pm$").replace("✓", r"\checkmark").replace("✗", r"$\times$")
+
+
+def _write_text(path: Path, text: str) -> Path:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
+    return Path(path)
+
+
+def profile_label(df: pd.DataFrame) -> str:
+    """E.g. 'quick profile, procedural data' from the frame's profile and dataset columns."""
+    profiles = sorted({p for p in df.get("profile", pd.Series(dtype=str)).dropna() if p})
+    prof = f"{profiles[0]} profile" if len(profiles) == 1 else (
+        f"mixed profiles ({', '.join(profiles)})" if profiles else "unknown profile")
+    synthetic = all(str(d).startswith("synth_") for d in df["dataset"].unique())
+    return f"{prof}, {'procedural' if synthetic else 'real'} data"
+
+
+# -- Table I --------------------------------------------------------------------------------
+def _paper_header(paper_ds: str) -> str:
+    return f"paper ({paper_ds}, RTX 2080Ti)"
+
+
+def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """table1.csv / .md / .tex from ``table1_frame``."""
+    out_dir = Path(out_dir)
+    label = profile_label(df)
+    devices = sorted({d for d in df["device"] if d})
+    ours = f"ours ({label}{', ' + ', '.join(devices) if devices else ''})"
+    blocks = [(ds, df[df["dataset"] == ds]) for ds in df["dataset"].unique()]
+
+    md = [
+        "# Table I — mesh reconstruction (L2 error, inference time, decoder parameters)\n",
+        f"**{label}.** Our columns: test-set mean per-vertex L2 error in mm (± 95 % CI over test meshes), "
+        "wall time to infer the whole test set in seconds (batch 64, median of repeats), decoder "
+        "parameter count, ✓/✗ = decodes at arbitrary resolution. `dense L2` = error against the "
+        "generator's continuous ground truth at denser points (continuous methods only).\n",
+        f"Paper columns: {paper.CITATION}; measured on the **real** dataset named in the header "
+        f"({', '.join(f'{k} ↔ {v}' for k, v in paper.PAPER_DATASET.items())}) on {paper.HARDWARE}. "
+        "They are context for scale, not the same data or hardware.\n",
+    ]
+    tex = [
+        "% Table I — generated by `python -m benchmarks.report`; needs \\usepackage{booktabs,amssymb}",
+        r"\begin{tabular}{llcrrrrrr}",
+        r"\toprule",
+    ]
+    for i, (ds, block) in enumerate(blocks):
+        paper_ds = next((p for p in block["paper_dataset"] if p), paper.PAPER_DATASET.get(ds, "?"))
+        ph = _paper_header(paper_ds)
+        header = ["method", "arbitrary res.", "L2 (mm)", "dense L2 (mm)", "time (s)", "params",
+                  f"{ph} L2 (mm)", f"{ph} time (s)", f"{ph} params"]
+        rows = [[paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
+                 fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.dense_l2_mm) if r.continuous else "n/a",
+                 fmt_number(r.time_s), fmt_number(r.params),
+                 fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params)]
+                for r in block.itertuples()]
+        md.append(f"## {ds} (paper: {paper_ds})\n")
+        md.append(markdown_table(header, rows, "lcrrrrrrr"))
+        if i:
+            tex.append(r"\midrule")
+        tex += [
+            rf" & & & \multicolumn{{3}}{{c}}{{{latex_escape(ours)}}} & \multicolumn{{3}}{{c}}{{{latex_escape(ph)}}} \\",
+            r"\cmidrule(lr){4-6} \cmidrule(lr){7-9}",
+            r"dataset & method & cont. & L2 (mm) & time (s) & params & L2 (mm) & time (s) & params \\",
+            r"\midrule",
+        ]
+        for r in block.itertuples():
+            tex.append(" & ".join(latex_escape(c) for c in (
+                r.dataset, paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
+                fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.time_s), fmt_number(r.params),
+                fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params),
+            )) + r" \\")
+    tex += [r"\bottomrule", r"\end{tabular}", ""]
+    missing = df[df["status"] == MISSING]
+    if len(missing):
+        md.append(f"\n**missing runs:** {', '.join(missing['run_dir'])}\n")
+    return [
+        write_csv(df, out_dir / "table1.csv"),
+        _write_text(out_dir / "table1.md", "\n".join(md)),
+        _write_text(out_dir / "table1.tex", "\n".join(tex)),
+    ]
+
+
+# -- super-resolution -------------------------------------------------------------------------
+def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """super_resolution.csv / .md / .tex: L2 (mm) per dataset × method × input points."""
+    out_dir = Path(out_dir)
+    label = profile_label(df)
+    points = sorted(df["points"].unique())
+    md = [
+        "# Super-resolution — L2 error (mm) vs number of input points\n",
+        f"**{label}.** Models trained with 1,000 input points, evaluated with 500 / 1,000 / 1,500 "
+        "(nominal counts for full-size templates; smaller templates scale them by V/5023 (face) or "
+        "V/6890 (body)). Mean per-vertex L2 error over the test set in mm ± 95 % CI over test meshes. "
+        "BCI uses the same input subsets.\n",
+    ]
+    header = ["dataset", "method"] + [f"{p} points" for p in points]
+    rows, tex_rows = [], []
+    for (ds, method), g in df.groupby(["dataset", "method"], sort=False):
+        cells = [fmt_mean_ci(*g[g["points"] == p][["l2_mm", "l2_mm_ci95"]].iloc[0]) if (g["points"] == p).any()
+                 else MISSING for p in points]
+        rows.append([ds, paper.METHOD_LABELS.get(method, method)] + cells)
+        tex_rows.append(" & ".join(latex_escape(c) for c in rows[-1]) + r" \\")
+    md.append(markdown_table(header, rows, "ll" + "r" * len(points)))
+    tex = [
+        "% Super-resolution — generated by `python -m benchmarks.report`; needs \\usepackage{booktabs}",
+        r"\begin{tabular}{ll" + "r" * len(points) + "}",
+        r"\toprule",
+        rf" & & \multicolumn{{{len(points)}}}{{c}}{{L2 (mm), {latex_escape(label)}}} \\",
+        rf"\cmidrule(lr){{3-{2 + len(points)}}}",
+        "dataset & method & " + " & ".join(f"{p} points" for p in points) + r" \\",
+        r"\midrule",
+        *tex_rows,
+        r"\bottomrule",
+        r"\end{tabular}",
+        "",
+    ]
+    return [
+        write_csv(df, out_dir / "super_resolution.csv"),
+        _write_text(out_dir / "super_resolution.md", "\n".join(md)),
+        _write_text(out_dir / "super_resolution.tex", "\n".join(tex)),
+    ]
+
+
+# -- parameterisation quality -------------------------------------------------------------------
+def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """parameterization_quality.csv / .md (one row per dataset × part)."""
+    out_dir = Path(out_dir)
+    header = list(df.columns)
+    rows = [[fmt_number(v, 4) if not isinstance(v, str) else v for v in r] for r in df.itertuples(index=False)]
+    md = [
+        "# Spherical parameterisation quality (per closed part)\n",
+        "From each dataset's `quality.json` (SPEC §3.3): flips = faces with det(s_i, s_j, s_k) ≤ 0; "
+        "angle errors in degrees (mesh corner angle vs the chordal sphere triangle's); area distortion "
+        "= std of log(normalised sphere area / normalised mesh area); centroid norm after Möbius "
+        "centring; method used and seconds.\n",
+        markdown_table(header, rows),
+    ]
+    return [write_csv(df, out_dir / "parameterization_quality.csv"),
+            _write_text(out_dir / "parameterization_quality.md", "\n".join(md))]
+
+
+# -- sweeps ---------------------------------------------------------------------------------------
+SWEEP_METRICS = ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "test_set_inference_s",
+                 "decoder_params", "total_params")
+
+
+def parse_override(text: str) -> tuple[str, Any] | None:
+    """'method.fourier_scale=6.28' → ('method.fourier_scale', 6.28); deletions/hydra.* → None."""
+    import yaml
+
+    text = text.strip()
+    if "=" not in text or text.startswith("~"):
+        return None
+    key, value = text.split("=", 1)
+    key = key.lstrip("+")
+    if key.startswith("hydra.") or key == "hydra":
+        return None
+    try:
+        parsed = yaml.safe_load(value)
+    except yaml.YAMLError:
+        parsed = value
+    if isinstance(parsed, (list, dict)):
+        parsed = value
+    return key, parsed
+
+
+def _flat_config(d: Mapping[str, Any], prefix: str = "") -> dict:
+    out = {}
+    for k, v in d.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, Mapping):
+            out.update(_flat_config(v, f"{key}."))
+        else:
+            out[key] = v if not isinstance(v, list) else str(v)
+    return out
+
+
+def sweep_job_dirs(sweep_dir: Path) -> list[Path]:
+    """Job folders of a sweep: sub-folders holding metrics.json or .hydra/ (numeric names first)."""
+    jobs = [p for p in Path(sweep_dir).iterdir()
+            if p.is_dir() and ((p / "metrics.json").is_file() or (p / ".hydra").is_dir())]
+    return sorted(jobs, key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name))
+
+
+def sweep_frame(sweep_dir: Path) -> tuple[pd.DataFrame, list[str]]:
+    """Aggregate a sweep folder → (one row per job, the swept keys).
+
+    Swept keys come from each job's ``.hydra/overrides.yaml`` (keys whose values differ between
+    jobs; ``hydra.*`` overrides are ignored); without overrides files, from the leaves of
+    ``.hydra/config.yaml`` that differ between jobs. Jobs without metrics.json are kept with
+    ``status = missing`` (a sweep may still be running).
+    """
+    import json
+
+    import yaml
+
+    sweep_dir = Path(sweep_dir)
+    records, keyed = [], []
+    for job in sweep_job_dirs(sweep_dir):
+        hydra_dir = job / ".hydra"
+        params: dict[str, Any] = {}
+        if (hydra_dir / "overrides.yaml").is_file():
+            for line in yaml.safe_load((hydra_dir / "overrides.yaml").read_text()) or []:
+                kv = parse_override(str(line))
+                if kv:
+                    params[kv[0]] = kv[1]
+            keyed.append("overrides")
+        elif (hydra_dir / "config.yaml").is_file():
+            params = _flat_config(yaml.safe_load((hydra_dir / "config.yaml").read_text()) or {})
+            keyed.append("config")
+        metrics_path = job / "metrics.json"
+        metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else None
+        records.append((job, params, metrics))
+    all_keys = sorted({k for _, p, _ in records for k in p})
+    swept = [k for k in all_keys if len({repr(p.get(k)) for _, p, _ in records}) > 1]
+    keep = all_keys if keyed and all(k == "overrides" for k in keyed) else swept
+    rows = []
+    for job, params, metrics in records:
+        m = metrics or {}
+        row = {"sweep": sweep_dir.name, "job": job.name}
+        row.update({k: params.get(k) for k in keep})
+        for key in SWEEP_METRICS:
+            row[key] = _num(m.get(key))
+        for p in SR_POINTS:
+            if p in (m.get("l2_mm_by_points") or {}):
+                row[f"l2_mm_{p}_points"] = sr_point_value(m, p)[0]
+        row["l2_mm_ci95"] = ci95(m.get("l2_mm_per_mesh"))
+        row["profile"] = profile_name(m)
+        row["status"] = "ok" if metrics is not None else MISSING
+        rows.append(row)
+    df = pd.DataFrame(rows)
+    if len(df):
+        df = df.dropna(axis=1, how="all")
+    return df, swept

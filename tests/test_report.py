@@ -1,0 +1,150 @@
+"""benchmarks.report end to end on fake runs: every results/ file is written and well-formed."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmarks import report as rep
+from data_pipelines.errors import UserError
+from data_pipelines.mesh_io import save_json, write_ply
+
+MATRIX = rep.load_matrix()
+
+
+def _capsule(n_ring: int = 24, n_h: int = 16, height: float = 0.3, radius: float = 0.08):
+    """A closed, outward-oriented y-up test surface (a stretched UV sphere) in metres."""
+    import trimesh
+
+    m = trimesh.creation.uv_sphere(radius=1.0, count=[n_h, n_ring])
+    V = np.asarray(m.vertices) * [radius, radius, radius]
+    V = V[:, [0, 2, 1]] * [1, 1, -1]  # z-up → y-up (keeps orientation)
+    V[:, 1] *= height / (2 * radius)
+    return V, np.asarray(m.faces, dtype=np.int64)
+
+
+def fake_metrics(task: str, method: str, rng: np.random.Generator, n_test: int = 20) -> dict:
+    per_mesh = (0.5 + rng.random(n_test)).tolist()
+    m = {
+        "l2_mm_mean": float(np.mean(per_mesh)), "l2_mm_median": float(np.median(per_mesh)),
+        "l2_mm_std": float(np.std(per_mesh)), "l2_mm_per_mesh": per_mesh,
+        "decoder_params": 47_000 + int(rng.integers(0, 500)), "total_params": 150_000,
+        "continuous": method in ("sis", "tdeform", "sis_local", "sis_wo_fusion", "bci"),
+        "train_s": 12.0, "test_set_inference_s": 0.2 + rng.random(), "profile": "quick",
+        "data": {"name": "synth", "size": "small"},
+    }
+    if method in ("sis", "tdeform"):
+        m["dense_l2_mm"] = float(np.mean(per_mesh)) * 1.1
+    if task == "super_resolution":
+        base = {"sis_local": 0.6, "sis_wo_fusion": 0.8, "bci": 1.5}[method]
+        m["l2_mm_by_points"] = {p: base * (1000 / int(p)) ** 0.5 for p in ("500", "1000", "1500")}
+    return m
+
+
+def make_fake_runs(runs: Path, data: Path | None = None, size: str = "small", skip=(), seed: int = 0) -> None:
+    """Write fake run folders (metrics.json, qualitative.npz) and optionally fake sphere/template data."""
+    rng = np.random.default_rng(seed)
+    V, F = _capsule()
+    for task, methods in (("reconstruction", MATRIX["reconstruction_methods"]),
+                          ("super_resolution", MATRIX["super_resolution_methods"])):
+        for ds in MATRIX["datasets"]:
+            for method in methods:
+                if (task, ds, method) in skip:
+                    continue
+                d = rep.run_dir(runs, task, ds, method)
+                save_json(d / "metrics.json", fake_metrics(task, method, rng))
+                if task == "super_resolution":
+                    amp = {"sis_local": 0.0005, "sis_wo_fusion": 0.0008, "bci": 0.002}[method]
+                    noise = amp * np.sin(V[:, 1:2] * 40 + np.arange(3)) * rng.random((len(V), 1))
+                    np.savez(d / "qualitative.npz", pred=(V + noise).astype(np.float32), target=V.astype(np.float32),
+                             faces=F, index=np.int64(0), points=np.int64(1000))
+    if data is not None:
+        for ds in MATRIX["datasets"]:
+            write_ply(data / "prepared" / f"{ds}-{size}" / "template.ply", V, F)
+            sph = V / np.linalg.norm(V, axis=1, keepdims=True)
+            part = (V[:, 1] > 0.1).astype(np.int64)  # two parts: the larger is part 0
+            out = data / "sphere" / f"{ds}-{size}"
+            out.mkdir(parents=True, exist_ok=True)
+            np.savez(out / "sphere.npz", part=part, sphere=sph, theta_phi=np.zeros((len(V), 2)))
+            save_json(out / "quality.json", [
+                {"part": 0, "name": "body", "vertices": int((part == 0).sum()), "faces": 100, "flips": 0,
+                 "angle_error_deg": {"mean": 1.2, "median": 0.9, "p99": 6.0}, "method": "choi_lam_lui",
+                 "seconds": 0.4},
+                {"part": 1, "name": "head", "vertices": int((part == 1).sum()), "faces": 50, "flips": 0,
+                 "angle_error_deg": {"mean": 0.8, "median": 0.5, "p99": 3.0}, "method": "choi_lam_lui",
+                 "seconds": 0.1},
+            ])
+
+
+@pytest.fixture(scope="module")
+def full_report(tmp_path_factory):
+    root = tmp_path_factory.mktemp("report")
+    make_fake_runs(root / "runs", root / "data")
+    written = rep.report(root / "runs", root / "results", data_root=root / "data", size="small")
+    return root, written
+
+
+def test_report_writes_every_file(full_report):
+    root, written = full_report
+    res = root / "results"
+    expected = [f"tables/table1.{e}" for e in ("csv", "md", "tex")] + \
+        [f"tables/super_resolution.{e}" for e in ("csv", "md", "tex")] + \
+        ["tables/parameterization_quality.csv", "tables/parameterization_quality.md", "README.md"] + \
+        [f"plots/{n}.{e}" for n in ("super_resolution", "ablation", "qualitative", "spherical") for e in ("png", "pdf")]
+    for rel in expected:
+        assert (res / rel) in written, rel
+        assert (res / rel).stat().st_size > 0, rel
+    pngs = [p for p in written if p.suffix == ".png"]
+    for p in pngs:
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not list(res.rglob("*.tmp")), "temporary files left behind"
+
+
+def test_quality_table(full_report):
+    root, _ = full_report
+    df = pd.read_csv(root / "results/tables/parameterization_quality.csv")
+    assert list(df.columns[:3]) == ["dataset", "part", "name"]
+    assert len(df) == 2 * len(MATRIX["datasets"])
+    assert "angle_error_deg_p99" in df.columns
+
+
+def test_missing_runs_error_names_folders(tmp_path):
+    make_fake_runs(tmp_path / "runs", skip={("reconstruction", "synth_body", "feastnet"),
+                                            ("super_resolution", "synth_face", "bci")})
+    with pytest.raises(UserError) as err:
+        rep.report(tmp_path / "runs", tmp_path / "results")
+    assert str(Path("reconstruction") / "synth_body" / "feastnet") in str(err.value)
+    assert not (tmp_path / "results" / "tables" / "table1.csv").exists()
+
+
+def test_allow_missing_marks_rows(tmp_path):
+    make_fake_runs(tmp_path / "runs", skip={("reconstruction", "synth_body", "feastnet"),
+                                            ("super_resolution", "synth_face", "bci")})
+    rep.report(tmp_path / "runs", tmp_path / "results", strict=False)
+    t1 = pd.read_csv(tmp_path / "results/tables/table1.csv")
+    row = t1[(t1.dataset == "synth_body") & (t1.method == "feastnet")].iloc[0]
+    assert row.status == "missing" and np.isnan(row.l2_mm)
+    assert "missing" in (tmp_path / "results/tables/table1.md").read_text()
+    sr = pd.read_csv(tmp_path / "results/tables/super_resolution.csv")
+    assert (sr[(sr.dataset == "synth_face") & (sr.method == "bci")].status == "missing").all()
+
+
+def test_bad_metrics_field_named(tmp_path):
+    make_fake_runs(tmp_path / "runs")
+    path = rep.run_dir(tmp_path / "runs", "reconstruction", "synth_face", "sis") / "metrics.json"
+    m = json.loads(path.read_text())
+    del m["decoder_params"]
+    path.write_text(json.dumps(m))
+    with pytest.raises(UserError, match="decoder_params"):
+        rep.report(tmp_path / "runs", tmp_path / "results")
+
+
+def test_cli(tmp_path, capsys):
+    make_fake_runs(tmp_path / "runs")
+    written = rep.main(["--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "res")])
+    out = capsys.readouterr().out.splitlines()
+    assert [Path(p) for p in out] == written
+    assert (tmp_path / "res/tables/table1.md").is_file()
