@@ -146,12 +146,24 @@ def prepare(cfg) -> Path:
             files = {p.name: mesh_io.sha256_file(p) for p in sorted(tmp.iterdir()) if p.is_file() and not p.name.startswith(".")}
             manifest = build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal, subset)
             mesh_io.save_json(tmp / MANIFEST, manifest)
+            _readable(tmp)
     finally:
         source.close()
     dt = time.perf_counter() - t0
     print(f"prepared {rel_path(out)}: train {len(splits['train'])}, val {len(splits['val'])}, "
           f"test {len(splits['test'])} meshes of {source.n_vertices} vertices ({dt:.1f} s)")
     return out
+
+
+def _readable(folder: Path) -> None:
+    """Temporary files/dirs are created 0600/0700: give the result the usual umask permissions."""
+    import os
+
+    umask = os.umask(0)
+    os.umask(umask)
+    for p in folder.iterdir():
+        os.chmod(p, 0o666 & ~umask)
+    os.chmod(folder, 0o777 & ~umask)
 
 
 def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, nominal, subset=None) -> dict:
@@ -171,7 +183,7 @@ def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, 
     }
     return _jsonable({
         "format_version": FORMAT_VERSION,
-        "name": source.name if source.name == str(ds.name) else str(ds.name),
+        "name": str(ds.name),
         "size": str(ds.size),
         "kind": str(ds.kind),
         "source": str(ds.source),

@@ -30,23 +30,9 @@ CONF = str(REPO / "conf")
 FILES = {"train.npy", "val.npy", "test.npy", "template.ply", "stats.npz", "manifest.json"}
 
 
-def _absent_groups() -> list[str]:
-    """Drop root-config defaults whose group file is not in the tree yet (other modules in progress)."""
-    import yaml
-
-    defaults = yaml.safe_load((REPO / "conf" / "config.yaml").read_text()).get("defaults", [])
-    out = []
-    for d in defaults:
-        if isinstance(d, dict):
-            (group, option), = d.items()
-            if group != "dataset" and not (REPO / "conf" / group / f"{option}.yaml").is_file():
-                out.append(f"~{group}")
-    return out
-
-
 def make_cfg(tmp_path: Path, *overrides: str):
     with initialize_config_dir(config_dir=CONF, version_base=None):
-        return compose("config", overrides=[f"paths.data={tmp_path / 'data'}", *_absent_groups(), *overrides])
+        return compose("config", overrides=[f"paths.data={tmp_path / 'data'}", *overrides])
 
 
 def run(tmp_path, *overrides):
@@ -179,11 +165,9 @@ def test_prepare_coma_interpolation_sorted_and_extrapolation(tmp_path):
     assert len(p.ids("val")) == 21 and len(p.ids("train")) == 189
     assert sorted(p.ids("train") + p.ids("val") + p.ids("test")) == rels
     V, F = small_template()
-    k = 13
-    s, e, t = 0, 1, 14  # rels[13]: subject 0, expression 0, frame 14 → recompute from the id
+    k = 13  # recompute the fixture mesh of test row k from its id
     subj, ex, fname = p.ids("test")[k].split("/")
-    s, e, t = [x.split("/")[0] for x in [subj]].__len__() - 1, EXPRESSIONS.index(ex), int(fname.split(".")[1])
-    s = sorted({r.split("/")[0] for r in rels}).index(subj)
+    s, e, t = sorted({r.split("/")[0] for r in rels}).index(subj), EXPRESSIONS.index(ex), int(fname.split(".")[1])
     np.testing.assert_allclose(p.split("test")[k], coma_mesh(V, s, e, t), atol=1e-6)
     np.testing.assert_array_equal(p.F, F)
     assert p.labels is None and p.manifest["split"]["method"] == "interpolation"
@@ -216,7 +200,8 @@ def test_prepare_dfaust_sequences_labels(tmp_path):
     train_seqs = {i.split("/")[0] for i in p.ids("train") + p.ids("val")}
     assert test_seqs and not (test_seqs & train_seqs)
     assert sum(m["sizes"].values()) == sum(DFAUST_SEQS.values())
-    assert list(m["provenance"]["inputs_sha256"]) == [f"{(tmp_path / 'df' / 'registrations_f.hdf5').relative_to(Path.cwd()) if (tmp_path / 'df').is_relative_to(Path.cwd()) else tmp_path / 'df' / 'registrations_f.hdf5'}"]
+    (key, digest), = m["provenance"]["inputs_sha256"].items()
+    assert key.endswith("df/registrations_f.hdf5") and len(digest) == 64
     # parts=10 cannot come from 6 labels
     with pytest.raises(UserError, match="dataset.parts=10"):
         run(tmp_path, *args, "dataset.parts=10")
@@ -292,7 +277,7 @@ def test_bad_inputs_leave_nothing(tmp_path):
 
 def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    return subprocess.run([sys.executable, "-m", "data_pipelines.prepare", *_absent_groups(), *args], cwd=cwd, env=env,
+    return subprocess.run([sys.executable, "-m", "data_pipelines.prepare", *args], cwd=cwd, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -330,11 +315,8 @@ def test_prepare_real_synthetic_tiny(tmp_path, name):
     bary = np.tile([[1.0, 0, 0]], (4, 1))
     gt = dense_ground_truth(p, "val", fid, bary, rows=[0, 1])
     np.testing.assert_allclose(gt, np.asarray(p.split("val")[:2])[:, p.F[fid, 0]], atol=1e-5)
-    # vertex order of template.ply = the generator's
-    from data_pipelines.sources.synthetic import generate
-
-    d = generate(name, "tiny", int(p.manifest["provenance"]["generator"]["seed"]), p.manifest["provenance"]["generator"]["parts"])
-    np.testing.assert_array_equal(p.template_V, d.template_V)
+    # vertex order of template.ply = the generator's (rebuilt from the manifest by dense_ground_truth)
+    np.testing.assert_array_equal(p.template_V, p._generator.template_V)
     with pytest.raises(UserError, match="only for synthetic"):
         q = prepared_mod.PreparedDataset(root=out, manifest={**p.manifest, "source": "coma"}, template_V=p.template_V,
                                          F=p.F, labels=None, mean=p.mean, std=p.std)

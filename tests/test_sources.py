@@ -127,13 +127,19 @@ def test_ply_reader_variants(tmp_path):
     Vd, n = ply_vertices((tmp_path / "d.ply").read_bytes(), "d.ply")
     np.testing.assert_array_equal(Vd, V)
     write_ply_file(tmp_path / "a.ply", V, F, ascii=True)
-    assert ply_vertices((tmp_path / "a.ply").read_bytes(), "a.ply") is None  # → trimesh fallback
+    Va, _ = ply_vertices((tmp_path / "a.ply").read_bytes(), "a.ply")
+    np.testing.assert_array_equal(Va, V)
+    with pytest.raises(UserError, match="malformed ASCII"):
+        ply_vertices((tmp_path / "a.ply").read_bytes()[:400], "a.ply")
+    # vertex element after the face element → None (trimesh fallback)
+    odd = b"ply\nformat ascii 1.0\nelement face 0\nproperty list uchar int vertex_indices\nelement vertex 0\nproperty float x\nend_header\n"
+    assert ply_vertices(odd, "odd.ply") is None
     data = (tmp_path / "d.ply").read_bytes()
     with pytest.raises(UserError, match="truncated"):
         ply_vertices(data[:200], "d.ply")
 
 
-def test_coma_ascii_fallback_and_template_file(tmp_path):
+def test_coma_ascii_file_and_template_file(tmp_path):
     write_coma(tmp_path / "c", frames=1)
     V, F = small_template()
     one = tmp_path / "c" / SUBJECTS[0] / "bareteeth" / "bareteeth.000001.ply"

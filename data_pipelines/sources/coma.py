@@ -2,7 +2,7 @@
 
 Paths are globbed as ``*/*/*.ply`` and **sorted** (the peers use filesystem order, which is not
 portable). Sequence = ``<subject>/<expression>``; group (for the extrapolation split) = expression.
-Meshes are read with a small binary-PLY vertex reader (falls back to trimesh for ASCII or
+Meshes are read with a small PLY vertex reader (binary or ASCII; falls back to trimesh for
 unusual layouts); each file is hashed while it is read.
 """
 from __future__ import annotations
@@ -25,9 +25,9 @@ _PLY_TYPES = {
 
 
 def ply_vertices(data: bytes, where: str) -> tuple[np.ndarray, int] | None:
-    """Parse the vertex block of a binary PLY held in ``data`` → (V float64 (n,3), n).
+    """Parse the vertex block of a PLY (binary or ASCII) held in ``data`` → (V float64 (n,3), n).
 
-    Returns ``None`` when the layout is not handled here (ASCII, vertex element not first, list
+    Returns ``None`` when the layout is not handled here (vertex element not first, list
     properties on vertices): the caller then falls back to trimesh. Raises ``UserError`` on a
     malformed or truncated file.
     """
@@ -59,7 +59,7 @@ def ply_vertices(data: bytes, where: str) -> tuple[np.ndarray, int] | None:
                 elements[-1][2].append((parts[2], _PLY_TYPES[parts[1]]))
             else:
                 return None
-    if fmt not in ("binary_little_endian", "binary_big_endian"):
+    if fmt not in ("binary_little_endian", "binary_big_endian", "ascii"):
         return None
     if not elements or elements[0][0] != "vertex":
         return None
@@ -69,6 +69,13 @@ def ply_vertices(data: bytes, where: str) -> tuple[np.ndarray, int] | None:
     names = [p for p, _ in props]
     if not all(c in names for c in "xyz"):
         raise UserError(f"{where}: PLY vertex element lacks x/y/z properties")
+    if fmt == "ascii":
+        lines = data[body:].split(b"\n", n)[:n]
+        try:
+            table = np.array(b" ".join(lines).split(), dtype=np.float64).reshape(n, len(props))
+        except ValueError:
+            raise UserError(f"{where}: truncated or malformed ASCII PLY vertex block") from None
+        return np.ascontiguousarray(table[:, [names.index(c) for c in "xyz"]]), n
     order = "<" if fmt == "binary_little_endian" else ">"
     dtype = np.dtype([(p, order + t) for p, t in props])
     need = body + n * dtype.itemsize
