@@ -43,6 +43,7 @@ train:
 params:
   count: decoder          # decoder | total
   budget_scale: 1.0
+  budget: null            # absolute decoder (or total) target; null = paper budget × budget_scale
 
 eval:
   batch_size: 64
@@ -53,6 +54,7 @@ eval:
   dense: true             # arbitrary-resolution error on synthetic datasets
   dense_levels: 1         # midpoint subdivision levels of the template faces
   dense_max_meshes: 256   # dense error on at most this many test meshes (evenly spaced)
+  dense_upsample_methods: [bci]   # continuous methods scored by upsampling their template output
 
 hydra:
   run:

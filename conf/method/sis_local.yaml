@@ -1,0 +1,20 @@
+# SIS, local features + barycentric feature fusion (paper §III-C, Eqs. 5–7): super-resolution.
+# Per-part widths = those solved for sis (shared with sis_wo_fusion); no budget of its own.
+_target_: methods.sis_local.SISLocal
+name: sis_local
+fusion: paper            # paper (Eq. 6) | none (ablation SIS_w/o) | mixer (reference code)
+feat: 64
+n_freqs: 10
+fourier_scale: pi        # pi (paper) | 2pi (reference code)
+depths: null
+widths: null
+width: null
+width_ratios: null
+enc_depths: null         # per-part point-encoder layout; null = the decoder's
+enc_widths: null
+activation: gelu
+n_bases: 32              # mixer only
+family: ${oc.select:dataset.kind,null}     # face | body: paper budget + default layout
+budget: ${oc.select:params.budget,null}     # absolute decoder target; null = paper budget × scale
+budget_scale: ${oc.select:params.budget_scale,1.0}
+count: ${oc.select:params.count,decoder}    # decoder (paper column) | total

@@ -1,0 +1,20 @@
+# SIS_w/o (paper ablation): sis_local with fusion=none — z = ẑ only (decoder input 64 + 40).
+# Same widths as sis_local.
+_target_: methods.sis_local.SISLocal
+name: sis_wo_fusion
+fusion: none             # the paper's ablation SIS_w/o: the decoder sees only ẑ
+feat: 64
+n_freqs: 10
+fourier_scale: pi        # pi (paper) | 2pi (reference code)
+depths: null
+widths: null
+width: null
+width_ratios: null
+enc_depths: null         # per-part point-encoder layout; null = the decoder's
+enc_widths: null
+activation: gelu
+n_bases: 32              # mixer only
+family: ${oc.select:dataset.kind,null}     # face | body: paper budget + default layout
+budget: ${oc.select:params.budget,null}     # absolute decoder target; null = paper budget × scale
+budget_scale: ${oc.select:params.budget_scale,1.0}
+count: ${oc.select:params.count,decoder}    # decoder (paper column) | total

@@ -1,0 +1,61 @@
+"""BCI baseline: barycentric interpolation of the sampled input points (SPEC §4; no parameters).
+
+v̂(q) = Σ_k λ_k v_k over the containing spherical triangle (1, 2, 3) of the query's samples, with
+the same triangles and central barycentric weights λ the learned SR models use.
+``space: metric`` (default) interpolates in metres — input points are de-normalised with their own
+per-vertex mean/std and the result is normalised with the query's — so BCI equals the reference
+code's interpolation of raw metres; ``space: input`` interpolates the inputs as given.
+"""
+from __future__ import annotations
+
+import torch
+
+from data_pipelines.errors import UserError
+
+from .base import MeshMethod, query_sr, sr_tensors
+
+SPACES = ("metric", "input")
+
+
+class BCI(MeshMethod):
+    continuous = True
+    trainable = False
+    method_name = "bci"
+
+    def __init__(self, context, name: str | None = None, family: str | None = None, space: str = "metric"):
+        super().__init__(context, name, family)
+        if space not in SPACES:
+            raise UserError(f"method.space: unknown value {space!r} (expected one of {SPACES})")
+        self.space = space
+
+    def decoder_parameters(self) -> int:
+        return 0
+
+    def encode(self, batch: dict) -> dict:
+        sr = sr_tensors(batch, self.method_name)
+        pts = sr["points_xyz"].to(torch.float64)
+        if self.space == "metric":
+            ids = sr["sample_ids"]
+            pts = pts * self.context.std[ids].double() + self.context.mean[ids].double()
+        return {"points": pts, "sr": sr}
+
+    def decode(self, code: dict, query: dict | None = None) -> torch.Tensor:
+        pts, sr = code["points"], code["sr"]
+        if query is None:
+            qids = sr["query_ids"]
+            tri, bary = sr["tri"], sr["bary"]
+            mean, std = self.context.mean[qids], self.context.std[qids]
+        else:
+            tri, bary = query_sr(query, self.method_name)
+            mean, std = query.get("mean"), query.get("std")
+            if self.space == "metric" and (mean is None or std is None):
+                raise UserError("bci: a metric-space query needs 'mean' and 'std'")
+        B, S, _ = pts.shape
+        if tri.numel() and (tri.min() < 0 or tri.max() >= S):
+            raise UserError("bci: sr.tri indices outside the samples")
+        flat = (tri + torch.arange(B)[:, None, None] * S).reshape(-1)
+        vk = pts.reshape(B * S, 3).index_select(0, flat).reshape(*tri.shape, 3)
+        v = (bary.to(torch.float64)[..., None] * vk).sum(2)
+        if self.space == "metric":
+            v = (v - torch.as_tensor(mean).double()) / torch.as_tensor(std).double()
+        return v.float()

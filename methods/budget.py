@@ -1,0 +1,273 @@
+"""Parameter budgets (SPEC §4.8): analytic counts and a solver for the free widths.
+
+The paper's parameter column counts **decoder parameters only** (the shared LSA-Conv encoder,
+821,332 on COMA, is excluded — the reference code's counting, reference_code.md §3.3);
+``params.count: total`` makes the target apply to encoder + decoder instead.
+Targets: face 378,000 and body 547,000 (paper Table I) for the four Table I methods ``sis``,
+``lsa_small``, ``feastnet``, ``tdeform``; each decoder must land within ±1 %. ``params.budget``
+overrides the target; ``params.scale`` scales the paper's (the ``quick`` profile: 1/8).
+
+Free widths and the fixed parts of each decoder (defaults per dataset family):
+* ``sis``: per-part MLP depths fixed by the layout (face: largest part D5, the smaller parts D3 at
+  80/256 of its width — the reference code's COMA head/eyes; body: 6 parts at one width, the 4
+  largest D5 and 2 D4 — the paper's "131 channels, 5 or 6 layers"; 10 parts as in the reference
+  code: head and torso D5, the rest D4); free: the width W (smaller parts round(W·ratio)).
+* ``tdeform``: depth fixed (face 6, body 8, as the reference code); free: W.
+* ``lsa_small``: channels [128, c1, 32, 32, 16, 3] (face, c1 = 64) / [128, c1, 64, 32, 16, 3]
+  (body, c1 = 92); ``feastnet``: [128, c1, 64, 48, 32, 3] (the reference's feast list, c1 = 88);
+  free: c1 — when c1 alone cannot reach the target (small budgets, other templates) every
+  channel is scaled by a common factor and c1 is then re-tuned.
+Among the widths inside the tolerance the solver takes the count closest to the target.
+Reference points (tests): 378,123 (LSA-small), 375,183 (TDeform D6 W260), 377,289 (SIS face),
+547,074 (SIS body, 6 parts W131), 549,453 (TDeform D8 W270), encoder 821,332.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+import numpy as np
+
+from data_pipelines.errors import UserError
+
+from .blocks.decoder import decoder_channels
+from .blocks.encoder import DEFAULT_CHANNELS, encoder_params
+from .blocks.lsa_conv import lsa_small_params
+from .blocks.mlp import mlp_params
+
+PAPER_BUDGETS = {"face": 378_000, "body": 547_000}
+TOLERANCE = 0.01
+TABLE1_METHODS = ("sis", "lsa_small", "feastnet", "tdeform")
+N_FOURIER = 40          # γ(θ̂, φ̂): 4 × 10 frequencies
+FEAST_HEADS = 9
+
+LSA_BASE = {"face": [128, 64, 32, 32, 16, 3], "body": [128, 92, 64, 32, 16, 3]}
+FEAST_BASE = [128, 88, 64, 48, 32, 3]
+TDEFORM_DEPTH = {"face": 6, "body": 8}
+MAX_WIDTH = 8192
+
+
+def resolve_target(family: str, budget: int | None = None, scale: float = 1.0) -> int | None:
+    """The decoder (or total) parameter target: ``params.budget`` if set, else paper × scale."""
+    if budget is not None:
+        b = int(budget)
+        if b <= 0:
+            raise UserError(f"params.budget: must be a positive integer, got {budget}")
+        return b
+    if family not in PAPER_BUDGETS:
+        return None
+    if not scale or scale <= 0:
+        raise UserError(f"params.scale: must be > 0, got {scale}")
+    return int(round(PAPER_BUDGETS[family] * float(scale)))
+
+
+# ---------------------------------------------------------------------------------------------
+# analytic counts
+# ---------------------------------------------------------------------------------------------
+def sis_decoder_params(depths: Sequence[int], widths: Sequence[int], latent: int = 64) -> int:
+    """Σ over parts of MLP(in = latent + 40, D_p, W_p → 3) (paper Eq. 4)."""
+    return sum(mlp_params(latent + N_FOURIER, d, w) for d, w in zip(depths, widths))
+
+
+def tdeform_decoder_params(depth: int, width: int, latent: int = 64) -> int:
+    return mlp_params(3 + latent, depth, width)
+
+
+def lsa_small_decoder_params(level_sizes: Sequence[int], channels: Sequence[int], latent: int = 64) -> int:
+    ch = decoder_channels(len(level_sizes), channels)
+    L = len(level_sizes) - 1
+    total = latent * (level_sizes[-1] + 1) * ch[0] + (level_sizes[-1] + 1) * ch[0]
+    for i in range(L):
+        total += lsa_small_params(ch[i], ch[i + 1], level_sizes[L - 1 - i])
+    return total + lsa_small_params(ch[L], ch[L + 1], level_sizes[0])
+
+
+def feast_params(c_in: int, c_out: int, heads: int = FEAST_HEADS) -> int:
+    """``torch_geometric.nn.FeaStConv``: in·M·out + in·M + M + out."""
+    return c_in * heads * c_out + c_in * heads + heads + c_out
+
+
+def feastnet_decoder_params(level_sizes: Sequence[int], channels: Sequence[int], latent: int = 64,
+                            heads: int = FEAST_HEADS) -> int:
+    """FC to the coarsest level (no dummy row: PyG needs none) + FeaStConv per level."""
+    ch = decoder_channels(len(level_sizes), channels)
+    total = latent * level_sizes[-1] * ch[0] + level_sizes[-1] * ch[0]
+    return total + sum(feast_params(ch[i], ch[i + 1], heads) for i in range(len(ch) - 1))
+
+
+def mixer_params(n_parts: int, n_bases: int = 32, geo_dim: int = 163) -> int:
+    """Reference-code fusion: per part Linear(163→32) + Linear(163→1); one shared bank 32×4×4."""
+    return n_parts * (geo_dim * n_bases + n_bases + geo_dim + 1) + n_bases * 16
+
+
+def sis_local_dims(fusion: str, feat: int = 64) -> int:
+    """Decoder input width of ``sis_local`` (without γ(q)): Eq. 6 (paper) / ẑ only / mixer."""
+    return {"paper": 4 * feat + 3, "none": feat, "mixer": 4 * feat}[fusion]
+
+
+def sis_local_params(dec_depths, dec_widths, enc_depths, enc_widths, fusion: str,
+                     feat: int = 64) -> tuple[int, int]:
+    """(decoder, total) of ``sis_local``: decoder = per-part decoders (+ mixer); total adds the
+    per-part point encoders [γ (40), f1(xyz) (40)] → 64 and f1 = Linear(3 → 40)."""
+    dec = sum(mlp_params(sis_local_dims(fusion, feat) + N_FOURIER, d, w) for d, w in zip(dec_depths, dec_widths))
+    if fusion == "mixer":
+        dec += mixer_params(len(dec_depths))
+    enc = sum(mlp_params(2 * N_FOURIER, d, w, feat) for d, w in zip(enc_depths, enc_widths))
+    return dec, dec + enc + 3 * N_FOURIER + N_FOURIER
+
+
+# ---------------------------------------------------------------------------------------------
+# default layouts
+# ---------------------------------------------------------------------------------------------
+def sis_layout(part_sizes: Sequence[int], family: str) -> tuple[list[int], list[float]]:
+    """Per-part (depths, width ratios) of the SIS decoders for a dataset family (see module doc)."""
+    sizes = np.asarray(part_sizes)
+    P = len(sizes)
+    order = np.argsort(-sizes, kind="stable")
+    if family == "body":
+        n_deep = {6: 4, 10: 2}.get(P, int(math.ceil(P / 2)))
+        depths = [4] * P
+        for p in order[:n_deep]:
+            depths[p] = 5
+        return depths, [1.0] * P
+    depths, ratios = [3] * P, [80 / 256] * P          # face / generic: COMA head + eyes
+    depths[order[0]], ratios[order[0]] = 5, 1.0
+    return depths, ratios
+
+
+@dataclass
+class Solution:
+    method: str
+    widths: dict
+    decoder_params: int
+    target: int | None
+    notes: list = field(default_factory=list)
+
+
+def _check(method: str, count: int, target: int, smallest: int, largest: int) -> None:
+    if abs(count - target) <= TOLERANCE * target:
+        return
+    if target * (1 + TOLERANCE) < smallest:
+        raise UserError(f"params.budget: {target} is below the smallest possible {method} decoder "
+                        f"({smallest} parameters at width 1)")
+    if target * (1 - TOLERANCE) > largest:
+        raise UserError(f"params.budget: {target} is above the largest {method} decoder the solver "
+                        f"considers ({largest} parameters)")
+    raise UserError(f"params.budget: no {method} width lands within ±1 % of {target} "
+                    f"(closest: {count})")
+
+
+def _best_int(fn: Callable[[int], int], target: int, lo: int = 1, hi: int = MAX_WIDTH) -> int:
+    """Closest integer argument for a non-decreasing count function (binary search + neighbours)."""
+    a, b = lo, hi
+    while a < b:
+        m = (a + b) // 2
+        if fn(m) < target:
+            a = m + 1
+        else:
+            b = m
+    cands = [c for c in (a - 1, a, a + 1) if lo <= c <= hi]
+    return min(cands, key=lambda c: (abs(fn(c) - target), c))
+
+
+def solve_width_mlp(method: str, fn: Callable[[int], int], target: int) -> int:
+    w = _best_int(fn, target)
+    _check(method, fn(w), target, fn(1), fn(MAX_WIDTH))
+    return w
+
+
+def solve_channels(method: str, fn: Callable[[list], int], base: Sequence[int], target: int,
+                   fixed_first: bool = True) -> list[int]:
+    """Free c1 first (others at the reference values); else scale all channels, then re-tune c1."""
+    base = list(base)
+    def with_c1(ch, c1):
+        out = list(ch)
+        out[1] = c1
+        return out
+    c1 = _best_int(lambda c: fn(with_c1(base, c)), target)
+    best = with_c1(base, c1)
+    if abs(fn(best) - target) <= TOLERANCE * target:
+        return best
+    cands = []
+    for alpha in np.geomspace(1 / 512, 64, 1500):
+        ch = [max(1, int(round(alpha * c))) for c in base[:-1]] + [base[-1]]
+        if max(ch) > MAX_WIDTH:
+            continue
+        ch = with_c1(ch, _best_int(lambda c: fn(with_c1(ch, c)), target))
+        cands.append((abs(fn(ch) - target), abs(math.log(alpha)), ch))
+    err, _, best = min(cands, key=lambda t: (t[0], t[1]))
+    for i in range(len(best) - 2, 0, -1):      # re-tune single channels, finest step (last) first
+        if abs(fn(best) - target) <= TOLERANCE * target:
+            break
+        def one(c, i=i):
+            ch = list(best)
+            ch[i] = c
+            return fn(ch)
+        best[i] = _best_int(one, target)
+    smallest = fn([1] * (len(base) - 1) + [base[-1]])
+    largest = fn([min(MAX_WIDTH, 64 * c) for c in base[:-1]] + [base[-1]])
+    _check(method, fn(best), target, smallest, largest)
+    return best
+
+
+def decoder_target(target: int | None, count: str, level_sizes: Sequence[int], latent: int = 64,
+                   encoder_ch: Sequence[int] = DEFAULT_CHANNELS, method: str = "") -> int | None:
+    """Turn a ``params.count`` target into a decoder-only target (total → subtract the encoder)."""
+    if target is None:
+        return None
+    if count == "decoder":
+        return int(target)
+    if count != "total":
+        raise UserError(f"params.count: unknown value {count!r} (expected 'decoder' or 'total')")
+    enc = encoder_params(level_sizes, latent, encoder_ch)
+    if target - enc <= 0:
+        raise UserError(f"params.budget: total budget {target} is below the shared encoder's "
+                        f"{enc} parameters ({method})")
+    return int(target - enc)
+
+
+def solve_sis(part_sizes: Sequence[int], family: str, target: int | None, latent: int = 64,
+              depths: Sequence[int] | None = None, ratios: Sequence[float] | None = None,
+              width: int | None = None) -> tuple[list[int], list[int]]:
+    d0, r0 = sis_layout(part_sizes, family)
+    depths = list(depths) if depths is not None else d0
+    ratios = list(ratios) if ratios is not None else r0
+    if len(depths) != len(part_sizes) or len(ratios) != len(part_sizes):
+        raise UserError(f"method.depths/width_ratios: {len(depths)}/{len(ratios)} entries for a "
+                        f"template with {len(part_sizes)} parts")
+    widths_of = lambda w: [max(1, int(round(w * r))) for r in ratios]
+    if width is not None or target is None:
+        w = width if width is not None else (131 if family == "body" else 256)
+        return depths, widths_of(int(w))
+    count = lambda ws: sis_decoder_params(depths, ws, latent)
+    w = _best_int(lambda w: count(widths_of(w)), target)
+    widths = widths_of(w)
+    # the common width's step can exceed ±1 % on small budgets: re-tune single parts' widths,
+    # smallest part first (its step is the finest), until the count is inside the tolerance
+    for p in np.argsort(np.asarray(part_sizes), kind="stable"):
+        if abs(count(widths) - target) <= TOLERANCE * target:
+            break
+        def one(x, p=p):
+            ws = list(widths)
+            ws[p] = x
+            return count(ws)
+        widths[p] = _best_int(one, target)
+    _check("sis", count(widths), target, count([1] * len(depths)), count([MAX_WIDTH] * len(depths)))
+    return depths, widths
+
+
+def solve_tdeform(target: int, depth: int, latent: int = 64, depth_free: bool = True) -> tuple[int, int]:
+    """(depth, width): width for the family depth; when its step misses ±1 % (small budgets), the
+    nearest depth (2..12) whose best width lands inside the tolerance."""
+    fn = lambda d: (lambda w: tdeform_decoder_params(d, w, latent))
+    w = _best_int(fn(depth), target)
+    if abs(fn(depth)(w) - target) <= TOLERANCE * target or not depth_free:
+        _check("tdeform", fn(depth)(w), target, fn(depth)(1), fn(depth)(MAX_WIDTH))
+        return depth, w
+    for d in sorted(range(2, 13), key=lambda d: (abs(d - depth), d)):
+        wd = _best_int(fn(d), target)
+        if abs(fn(d)(wd) - target) <= TOLERANCE * target:
+            return d, wd
+    _check("tdeform", fn(depth)(w), target, fn(2)(1), fn(12)(MAX_WIDTH))
+    return depth, w

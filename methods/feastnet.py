@@ -1,0 +1,79 @@
+"""FeaStNet baseline (Verma et al., CVPR 2018), in the SIS paper's decoder skeleton.
+
+Shared LSA-Conv encoder → z (64); decoder = Linear(64 → n_L·c0) → per finer level U up-sampling +
+``torch_geometric.nn.FeaStConv`` (heads 9, translation-invariant attention
+q_h ∝ exp(u_h·(x_j − x_i) + c_h) normalised over heads, mean over the 1-ring + self loop), ELU; a
+final FeaStConv to 3 channels (identity). Each level's graph is its true 1-ring (from the level's
+faces; from its neighbourhood lists when a level has no faces) with self loops added by PyG; the
+batch is one block-diagonal graph. Reference-code differences: it gathers a fixed 9-slot
+neighbourhood (first 8 neighbours by id) and sums instead of averaging, and its first Linear also
+feeds a dummy row (not needed here: no padded gathers). Channels [128, c1, 64, 48, 32, 3] with c1
+tuned by the budget solver (the reference's list has c1 = 88). Not continuous.
+"""
+from __future__ import annotations
+
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+from torch_geometric.nn import FeaStConv
+
+from .base import MeshMethod
+from .blocks.decoder import ConvDecoder
+from .blocks.encoder import DEFAULT_CHANNELS, MeshEncoder
+from .budget import FEAST_BASE, FEAST_HEADS, feastnet_decoder_params
+from .lsa_small import resolve_channels, template_rows
+
+
+class FeaStLayer(nn.Module):
+    """FeaStConv on one hierarchy level, batched as a block-diagonal graph. x: (B, N, C)."""
+
+    def __init__(self, c_in: int, c_out: int, edges: torch.Tensor, n: int, heads: int, last: bool):
+        super().__init__()
+        self.conv = FeaStConv(c_in, c_out, heads=heads, add_self_loops=True)
+        self.register_buffer("edges", edges.long(), persistent=False)
+        self.n, self.last = n, last
+        self._cache: dict = {}
+
+    def _batched_edges(self, b: int) -> torch.Tensor:
+        if b not in self._cache:
+            off = torch.arange(b, device=self.edges.device).repeat_interleave(self.edges.shape[1]) * self.n
+            self._cache = {b: self.edges.repeat(1, b) + off}
+        return self._cache[b]
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        b = x.shape[0]
+        y = self.conv(x.reshape(b * self.n, -1), self._batched_edges(b)).reshape(b, self.n, -1)
+        return y if self.last else F.elu(y)
+
+
+class FeaStNet(MeshMethod):
+    continuous = False
+    method_name = "feastnet"
+
+    def __init__(self, context, name: str | None = None, family: str | None = None, latent: int = 64, channels: Sequence[int] | None = None,
+                 heads: int = FEAST_HEADS, budget: int | None = None, budget_scale: float = 1.0,
+                 count: str = "decoder", encoder_channels: Sequence[int] = DEFAULT_CHANNELS):
+        super().__init__(context, name, family)
+        fn = lambda ch: feastnet_decoder_params(context.level_sizes, ch, latent, heads)
+        self.channels, self.budget_target = resolve_channels(
+            context, self.family, self.method_name, channels, FEAST_BASE, fn, budget, budget_scale, count,
+            latent, encoder_channels)
+        self.encoder = MeshEncoder(context, latent, encoder_channels)
+        sizes, edges = context.level_sizes, context.level_edges
+        self.decoder = ConvDecoder(
+            context, self.channels,
+            lambda l, ci, co, last: FeaStLayer(ci, co, edges[l], sizes[l], heads, last),
+            latent, dummy=False)
+
+    def decoder_modules(self):
+        return [self.decoder]
+
+    def encode(self, batch: dict) -> torch.Tensor:
+        return self.encoder(self.check_x(batch))
+
+    def decode(self, code: torch.Tensor, query: dict | None = None) -> torch.Tensor:
+        out = self.decoder(code)
+        rows = template_rows(self.method_name, query)
+        return out if rows is None else out[:, rows]

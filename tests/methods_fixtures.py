@@ -1,0 +1,100 @@
+"""Small face-like templates for the methods tests (no data files).
+
+``face_like()``: 3 closed components — a bumpy ellipsoid "head" and two small "eyeballs" — made from
+Fibonacci-sphere points triangulated by their convex hull, so the sphere map of each part is simply
+its normalised (centred) vertex positions. The hierarchy comes from ``data_pipelines.hierarchy``;
+SR samples from ``data_pipelines.sampling``.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+
+import numpy as np
+import torch
+from scipy.spatial import ConvexHull
+
+from methods.context import TemplateContext
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    r = np.sqrt(1 - z * z)
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
+
+
+def hull_faces(S: np.ndarray) -> np.ndarray:
+    F = ConvexHull(S).simplices.astype(np.int64)
+    c = S[F].mean(1)
+    n = np.cross(S[F[:, 1]] - S[F[:, 0]], S[F[:, 2]] - S[F[:, 0]])
+    flip = (n * c).sum(1) < 0
+    F[flip] = F[flip][:, ::-1]
+    return F
+
+
+@lru_cache(maxsize=None)
+def face_like(n_head: int = 420, n_eye: int = 60):
+    """(V, F, part, sphere): ~540 vertices in 3 components, metres, head ≈ 0.18 m wide."""
+    Vs, Fs, parts, spheres, off = [], [], [], [], 0
+    for p, (n, centre, radii) in enumerate([
+            (n_head, (0.0, 0.0, 0.0), (0.08, 0.10, 0.09)),
+            (n_eye, (0.03, 0.02, 0.085), (0.012,) * 3),
+            (n_eye, (-0.03, 0.02, 0.085), (0.012,) * 3)]):
+        S = fibonacci_sphere(n)
+        F = hull_faces(S)
+        bump = 1 + (0.08 * np.sin(3 * S[:, 0]) * np.cos(2 * S[:, 1]) if p == 0 else 0)
+        V = S * np.asarray(radii) * np.asarray(bump)[..., None] + np.asarray(centre)
+        Vs.append(V), Fs.append(F + off), parts.append(np.full(n, p)), spheres.append(S)
+        off += n
+    return np.concatenate(Vs), np.concatenate(Fs), np.concatenate(parts), np.concatenate(spheres)
+
+
+@lru_cache(maxsize=None)
+def hierarchy(n_head: int = 420, n_eye: int = 60):
+    from data_pipelines.hierarchy import build_hierarchy
+    V, F, _, _ = face_like(n_head, n_eye)
+    return build_hierarchy(V, F)
+
+
+def deform(V: np.ndarray, part: np.ndarray, t: float) -> np.ndarray:
+    """A smooth expression-like deformation of the template (metres), intensity t."""
+    out = V.copy()
+    head = part == 0
+    x, y, z = V[head].T
+    out[head, 1] += t * 0.01 * np.exp(-((y + 0.05) / 0.03) ** 2) * np.sign(z)      # "jaw"
+    out[head, 0] += t * 0.005 * np.sin(20 * y)
+    for p in (1, 2):
+        c = V[part == p].mean(0)
+        a = 0.3 * t
+        R = np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+        out[part == p] = (V[part == p] - c) @ R.T + c                                     # gaze
+    return out
+
+
+def make_context(mean=None, std=None, name: str = "synth_face", **kw) -> TemplateContext:
+    V, F, part, S = face_like(**kw)
+    h = hierarchy(**kw)
+    return TemplateContext.from_arrays(V, F, part, S, level_sizes=h.vertices, down=h.down, up=h.up,
+                                       neighbours=h.neighbours, mean=mean, std=std,
+                                       level_faces=h.faces, name=name)
+
+
+def normalised_context_and_data(n_meshes: int = 8, seed: int = 0):
+    """Context with per-vertex stats from a few deformed meshes, and those meshes (metres)."""
+    V, F, part, _ = face_like()
+    rng = np.random.default_rng(seed)
+    X = np.stack([deform(V, part, t) for t in rng.uniform(-1, 1, n_meshes)])
+    mean, std = X.mean(0), X.std(0)
+    std = np.maximum(std, 1e-3)
+    return make_context(mean=mean, std=std), X
+
+
+def sr_batch(ctx: TemplateContext, x_norm: torch.Tensor, n_points: int = 200, seed: int = 0,
+             subset: str = "per_batch") -> dict:
+    """A super-resolution batch (contracts.md) drawn with data_pipelines.sampling."""
+    from data_pipelines.sampling import SuperResolutionSampler
+    sampler = SuperResolutionSampler(ctx.part.numpy(), ctx.sphere.numpy())
+    s = sampler.sample(n_points, x_norm.shape[0], np.random.default_rng(seed), subset=subset).to_torch()
+    pts = x_norm[torch.arange(x_norm.shape[0])[:, None], s.sample_ids]
+    return {"x": x_norm, "sr": s, "points_xyz": pts}, sampler
