@@ -1,0 +1,376 @@
+"""Run one dvc.yaml stage: params.yaml → the Hydra overrides of the stage's entry point.
+
+    python -m benchmarks.stages.launch prepare      dataset=synth_face
+    python -m benchmarks.stages.launch parameterize dataset=synth_body
+    python -m benchmarks.stages.launch hierarchy    dataset=synth_body
+    python -m benchmarks.stages.launch train        dataset=synth_face method=sis task=reconstruction
+    python -m benchmarks.stages.launch train ... --dry-run      # print the command only
+
+How configuration reaches a stage
+---------------------------------
+``params.yaml`` is the composed ``conf/`` (DVC writes it when ``dvc exp run -S …`` is used with
+Hydra composition on; ``dvc repro`` uses the committed one). The launcher recovers from it
+
+* the group choices it can name: ``profile=<profile_name>`` (the matrix item gives dataset,
+  method and task; choosing those groups with ``-S`` has no effect on the matrix), and
+* every other change the user made: the leaves of params.yaml that differ from a fresh
+  composition of ``conf/`` with the same profile. Derived values (``${…}`` interpolations in
+  ``conf/``) are recomputed by the entry point, not copied.
+
+and calls the stage's entry point with ``<matrix groups> profile=<p> <changed leaves>``, where a
+changed leaf is passed only to the runs whose composed config has that key (so
+``-S method.fourier_scale=6.283`` reaches the SIS runs and not BCI). Every forwarded key is
+printed. A params.yaml that cannot be explained this way (e.g. a derived key edited by hand) is
+an error naming the keys. dvc.yaml lists the whole of params.yaml as a parameter of the train
+stages and ``dataset``/``paths``/``profile_name`` for the data stages, so any change reruns them.
+
+Train runs go to ``runs/<task>/<dataset>/<method>/`` (a DVC output, removed by DVC before the
+stage runs); ``metrics.json`` is then copied to ``results/runs/<task>/<dataset>/<method>/`` (a
+git-tracked DVC metric). Running this launcher by hand on an interrupted run folder resumes it
+(``benchmarks.train`` continues from checkpoints/last.pt when the config is the same); then
+``dvc commit <stage>`` records the outputs.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+from typing import Any, Iterable, Mapping, Sequence
+
+import yaml
+
+from data_pipelines.errors import UserError, report_user_errors
+
+REPO = Path(__file__).resolve().parents[2]
+CONF = REPO / "conf"
+MATRIX_FILE = Path(__file__).resolve().parent / "matrix.yaml"
+MATRIX_GROUPS = ("dataset", "method", "task")
+STAGES = ("prepare", "parameterize", "hierarchy", "train")
+RESULTS_RUNS = Path("results") / "runs"
+
+
+# --------------------------------------------------------------------------------------------
+# composition
+# --------------------------------------------------------------------------------------------
+def compose(overrides: Sequence[str] = (), config_dir: Path = CONF, config_name: str = "config"):
+    """Compose ``conf/`` in-process (unresolved DictConfig, no ``hydra`` node)."""
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    if GlobalHydra.instance().is_initialized():
+        GlobalHydra.instance().clear()
+    with initialize_config_dir(str(Path(config_dir).resolve()), version_base=None):
+        return hydra_compose(config_name=config_name, overrides=list(overrides))
+
+
+def composed_params(overrides: Sequence[str] = (), config_dir: Path = CONF) -> dict:
+    """What DVC writes into params.yaml for ``dvc exp run -S <overrides>`` (resolved, plain)."""
+    from omegaconf import OmegaConf
+
+    cfg = compose(overrides, config_dir)
+    OmegaConf.resolve(cfg)
+    return OmegaConf.to_container(cfg)
+
+
+def write_params(path: Path = REPO / "params.yaml", overrides: Sequence[str] = ()) -> Path:
+    """Regenerate params.yaml exactly as DVC's Hydra composition does (same function)."""
+    from dvc.utils.hydra import compose_and_dump
+
+    compose_and_dump(Path(path), str(CONF), None, "config", str(REPO), list(overrides))
+    return Path(path)
+
+
+def load_params(path: Path = Path("params.yaml")) -> dict:
+    if not Path(path).is_file():
+        raise UserError(f"{path}: not found (run from the repository root, or regenerate it with "
+                        "`python -m benchmarks.stages.launch params`)")
+    data = yaml.safe_load(Path(path).read_text()) or {}
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: expected a mapping")
+    return data
+
+
+def group_choices(params: Mapping[str, Any]) -> dict[str, str]:
+    """Group choices recoverable from a composed config: profile (profile_name) and the
+    dataset/method/task ``name`` keys, where a config file of that name exists."""
+    out = {}
+    prof = params.get("profile_name")
+    if prof and (CONF / "profile" / f"{prof}.yaml").is_file():
+        out["profile"] = str(prof)
+    for g in MATRIX_GROUPS:
+        name = (params.get(g) or {}).get("name") if isinstance(params.get(g), Mapping) else None
+        if name and (CONF / g / f"{name}.yaml").is_file():
+            out[g] = str(name)
+    return out
+
+
+def _leaves(node, prefix: str = "") -> Iterable[tuple[str, Any, bool]]:
+    """(dotted key, plain value, is_interpolation) for every leaf of an unresolved DictConfig."""
+    from omegaconf import DictConfig, OmegaConf
+
+    for key in node.keys():
+        path = f"{prefix}{key}"
+        if OmegaConf.is_interpolation(node, key):
+            yield path, None, True
+            continue
+        value = node._get_node(key)
+        if isinstance(value, DictConfig) and not value._is_none():
+            if len(value) == 0:
+                yield path, {}, False
+            yield from _leaves(value, path + ".")
+        else:
+            yield path, _plain(node[key]), False
+
+
+def _plain(value):
+    from omegaconf import DictConfig, ListConfig, OmegaConf
+
+    if isinstance(value, (DictConfig, ListConfig)):
+        return OmegaConf.to_container(value, resolve=True)
+    return value
+
+
+def _get(d: Mapping, dotted: str, default=KeyError):
+    cur: Any = d
+    for part in dotted.split("."):
+        if not isinstance(cur, Mapping) or part not in cur:
+            if default is KeyError:
+                raise KeyError(dotted)
+            return default
+        cur = cur[part]
+    return cur
+
+
+def _flat(d: Mapping, prefix: str = "") -> dict[str, Any]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, Mapping) and v:
+            out.update(_flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def format_value(value: Any) -> str:
+    """A Python value as a Hydra override value (strings quoted, so '3' stays a string)."""
+    if value is None:
+        return "null"
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, int):
+        return str(value)
+    if isinstance(value, float):
+        if math.isnan(value):
+            return "nan"
+        if math.isinf(value):
+            return "inf" if value > 0 else "-inf"
+        return repr(value)
+    if isinstance(value, str):
+        return value if _bare_ok(value) else "'" + value.replace("\\", "\\\\").replace("'", "\\'") + "'"
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(format_value(v) for v in value) + "]"
+    if isinstance(value, Mapping):
+        return "{" + ",".join(f"{k}:{format_value(v)}" for k, v in value.items()) + "}"
+    raise UserError(f"params.yaml: cannot pass a {type(value).__name__} value as a Hydra override")
+
+
+def _bare_ok(text: str) -> bool:
+    """Whether Hydra's override parser reads ``text`` unquoted back as the same string."""
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    if not text or any(c in text for c in " ,'\"\\[]{}()=:$%*?<>|&;#~"):
+        return False
+    try:
+        return OverridesParser.create().parse_override(f"k={text}").value() == text
+    except Exception:
+        return False
+
+
+def user_overrides(params: Mapping[str, Any]) -> tuple[dict[str, str], dict[str, Any]]:
+    """(group choices, {dotted key: value} the user changed) that explain ``params``.
+
+    Raises UserError when params.yaml differs from conf/ in ways overrides cannot explain.
+    """
+    from omegaconf import OmegaConf
+
+    choices = group_choices(params)
+    base = compose([f"{g}={c}" for g, c in choices.items()])
+    changed: dict[str, Any] = {}
+    for key, value, interp in _leaves(base):
+        if interp:
+            continue
+        new = _get(params, key, default=_ABSENT)
+        if new is _ABSENT:
+            raise UserError(f"params.yaml: key '{key}' of conf/ is absent; regenerate params.yaml "
+                            "(python -m benchmarks.stages.launch params) or use `dvc exp run -S`")
+        if new != value:
+            changed[key] = new
+    flat_params = _flat(params)
+    base_keys = {k for k, _, _ in _leaves(base)}
+    added = {k: v for k, v in flat_params.items()
+             if k not in base_keys and not any(k.startswith(b + ".") for b in base_keys)}
+    changed.update(added)
+    # Check: base + changes, resolved, must be params.yaml exactly.
+    check = compose([f"{g}={c}" for g, c in choices.items()] +
+                    [f"{'++' if k in added else ''}{k}={format_value(v)}" for k, v in changed.items()])
+    OmegaConf.resolve(check)
+    got = _flat(OmegaConf.to_container(check))
+    bad = sorted(k for k in set(got) | set(flat_params) if got.get(k, _ABSENT) != flat_params.get(k, _ABSENT))
+    if bad:
+        raise UserError("params.yaml is not a composition of conf/ (derived keys differ: "
+                        + ", ".join(f"{k}={flat_params.get(k, '<absent>')!r} (conf/ gives {got.get(k, '<absent>')!r})"
+                                    for k in bad[:6])
+                        + "); regenerate it with `python -m benchmarks.stages.launch params` or `dvc exp run -S ...`")
+    return choices, changed
+
+
+class _Absent:
+    def __repr__(self):
+        return "<absent>"
+
+
+_ABSENT = _Absent()
+
+
+# --------------------------------------------------------------------------------------------
+# stage commands
+# --------------------------------------------------------------------------------------------
+def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[list[str], Any]:
+    """Overrides for one matrix item (groups + profile + the user's changed leaves it has)."""
+    from omegaconf import OmegaConf
+
+    choices, changed = user_overrides(params)
+    groups = [f"{g}={item[g]}" for g in MATRIX_GROUPS if g in item]
+    if "profile" in choices:
+        groups.append(f"profile={choices['profile']}")
+    ignored = [f"{g}={choices[g]}" for g in MATRIX_GROUPS if g in item and g in choices
+               and choices[g] != item[g] and choices[g] != _default_choice(g)]
+    if ignored:
+        print(f"launch: note: params.yaml chooses {', '.join(ignored)}; the dvc.yaml matrix decides these groups")
+    cfg0 = compose(groups)
+    keys0 = {k for k, _, _ in _leaves(cfg0)}
+    passed, skipped = [], []
+    for key, value in changed.items():
+        if key in keys0:
+            passed.append(f"{key}={format_value(value)}")
+        elif OmegaConf.select(cfg0, key, default=_ABSENT) is _ABSENT and not any(k.startswith(key + ".") for k in keys0) \
+                and key.split(".")[0] not in MATRIX_GROUPS:
+            passed.append(f"++{key}={format_value(value)}")
+        else:
+            skipped.append(key)
+    if skipped:
+        print(f"launch: not passed to this run (its config has no such key): {', '.join(skipped)}")
+    cfg = compose(groups + passed)
+    return groups + passed, cfg
+
+
+def _default_choice(group: str) -> str | None:
+    cfg = yaml.safe_load((CONF / "config.yaml").read_text())
+    for entry in cfg.get("defaults", []):
+        if isinstance(entry, dict) and group in entry:
+            return entry[group]
+    return None
+
+
+def run_dir(task: str, dataset: str, method: str, runs_root: str | None = None) -> Path:
+    root = runs_root or yaml.safe_load(MATRIX_FILE.read_text())["matrix"]["runs"]
+    return Path(root) / task / dataset / method
+
+
+def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[list[str], Any]:
+    """The entry-point command line for ``stage`` and ``item`` (and the composed item config)."""
+    from omegaconf import OmegaConf
+
+    overrides, cfg = item_overrides(item, params)
+    py = [sys.executable, "-m"]
+    if stage == "prepare":
+        return py + ["data_pipelines.prepare", *overrides], cfg
+    prepared = Path(str(OmegaConf.select(cfg, "paths.prepared")))
+    template = prepared / "template.ply"
+    if stage == "parameterize":
+        cmd = py + ["data_pipelines.parameterize", f"mesh={template}", f"out={cfg.paths.sphere}"]
+        if (prepared / "labels.npy").is_file():
+            cmd.append(f"labels={prepared / 'labels.npy'}")
+            manifest = prepared / "manifest.json"
+            names = json.loads(manifest.read_text()).get("part_names") if manifest.is_file() else None
+            if names:
+                cmd.append(f"part_names={format_value(list(map(str, names)))}")
+        return cmd, cfg
+    if stage == "hierarchy":
+        return py + ["data_pipelines.hierarchy", f"mesh={template}", f"out={cfg.paths.hierarchy}"], cfg
+    if stage == "train":
+        missing = [g for g in MATRIX_GROUPS if g not in item]
+        if missing:
+            raise UserError(f"launch train: needs {', '.join(f'{g}=<name>' for g in missing)}")
+        out = run_dir(item["task"], item["dataset"], item["method"])
+        return py + ["benchmarks.train", *overrides, f"hydra.run.dir={out}"], cfg
+    raise UserError(f"launch: unknown stage {stage!r} (one of {', '.join(STAGES)})")
+
+
+REQUIRED_METRICS = ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "l2_mm_per_mesh", "decoder_params",
+                    "total_params", "continuous", "test_set_inference_s")
+
+
+def publish_metrics(item: Mapping[str, str]) -> Path:
+    """Check runs/<task>/<dataset>/<method>/metrics.json and copy it to results/runs/… (git)."""
+    from data_pipelines.mesh_io import atomic_path
+
+    src = run_dir(item["task"], item["dataset"], item["method"]) / "metrics.json"
+    if not src.is_file():
+        raise UserError(f"{src}: train finished without writing metrics.json")
+    metrics = json.loads(src.read_text())
+    required = REQUIRED_METRICS + (("l2_mm_by_points",) if item["task"] == "super_resolution" else ())
+    absent = [k for k in required if k not in metrics]
+    if absent:
+        raise UserError(f"{src}: missing field(s) {', '.join(absent)}")
+    dst = RESULTS_RUNS / item["task"] / item["dataset"] / item["method"] / "metrics.json"
+    with atomic_path(dst) as tmp:
+        tmp.write_bytes(src.read_bytes())
+    return dst
+
+
+def parse_item(tokens: Sequence[str]) -> dict[str, str]:
+    item = {}
+    for tok in tokens:
+        key, sep, value = tok.partition("=")
+        if not sep or key not in MATRIX_GROUPS or not value:
+            raise UserError(f"launch: expected {'|'.join(MATRIX_GROUPS)}=<name>, got {tok!r}")
+        if not (CONF / key / f"{value}.yaml").is_file():
+            raise UserError(f"launch: {key}={value}: no conf/{key}/{value}.yaml")
+        item[key] = value
+    return item
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.stages.launch", description=__doc__.splitlines()[0])
+    ap.add_argument("stage", choices=STAGES + ("params",))
+    ap.add_argument("item", nargs="*", help="dataset=<d> [method=<m> task=<t>]; for 'params': Hydra overrides")
+    ap.add_argument("--params", type=Path, default=Path("params.yaml"))
+    ap.add_argument("--dry-run", action="store_true", help="print the command, do not run it")
+    args = ap.parse_intermixed_args(argv)
+    if args.stage == "params":
+        print(write_params(args.params, args.item))
+        return 0
+    item = parse_item(args.item)
+    if "dataset" not in item:
+        raise UserError("launch: dataset=<name> is required")
+    params = load_params(args.params)
+    cmd, _ = build_command(args.stage, item, params)
+    print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
+    if args.dry_run:
+        return 0
+    rc = subprocess.call(cmd)
+    if rc != 0:
+        return rc
+    if args.stage == "train":
+        print(f"published {publish_metrics(item)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(report_user_errors(main)())

@@ -1,0 +1,188 @@
+# sisbench pipeline: prepare → parameterize → hierarchy → train (reconstruction, super-resolution) → report.
+#
+# Configuration: params.yaml is the composition of conf/ (Hydra). `dvc repro` uses the committed
+# one; `dvc exp run -S 'profile=paper'` (and queued sweeps) let DVC recompose it first
+# (.dvc/config: hydra.enabled). Every stage runs through benchmarks/stages/launch.py, which turns
+# params.yaml into the Hydra overrides of the stage's entry point (profile=<profile_name> plus
+# every leaf changed from conf/'s defaults) and prints the exact command; see its docstring.
+# The matrix (datasets, methods per task, runs root) lives in benchmarks/stages/matrix.yaml.
+vars:
+  - benchmarks/stages/matrix.yaml
+
+stages:
+  prepare:
+    foreach: ${matrix.datasets}
+    do:
+      cmd: python -m benchmarks.stages.launch prepare dataset=${item}
+      deps:
+        - benchmarks/stages/launch.py
+        - data_pipelines/prepare.py
+        - data_pipelines/prepared.py
+        - data_pipelines/splits.py
+        - data_pipelines/sources
+        - data_pipelines/synthetic
+        - data_pipelines/mesh_io.py
+        - conf/dataset/${item}.yaml
+      params:
+        - dataset
+        - paths
+        - profile_name
+      outs:
+        - ${paths.data}/prepared/${item}-${dataset.size}
+
+  parameterize:
+    foreach: ${matrix.datasets}
+    do:
+      cmd: python -m benchmarks.stages.launch parameterize dataset=${item}
+      deps:
+        - benchmarks/stages/launch.py
+        - data_pipelines/parameterize.py
+        - data_pipelines/spherical.py
+        - data_pipelines/holes.py
+        - data_pipelines/topology.py
+        - data_pipelines/mesh_io.py
+        - conf/parameterize.yaml
+        - ${paths.data}/prepared/${item}-${dataset.size}
+      params:
+        - paths
+      outs:
+        - ${paths.data}/sphere/${item}-${dataset.size}
+
+  hierarchy:
+    foreach: ${matrix.datasets}
+    do:
+      cmd: python -m benchmarks.stages.launch hierarchy dataset=${item}
+      deps:
+        - benchmarks/stages/launch.py
+        - data_pipelines/hierarchy.py
+        - data_pipelines/mesh_io.py
+        - conf/hierarchy.yaml
+        - ${paths.data}/prepared/${item}-${dataset.size}
+      params:
+        - paths
+      outs:
+        - ${paths.data}/hierarchy/${item}-${dataset.size}
+
+  # Task 1, reconstruction (paper Table I): only this task's valid dataset × method pairs.
+  train_reconstruction:
+    matrix:
+      dataset: ${matrix.datasets}
+      method: ${matrix.reconstruction_methods}
+    cmd: python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=reconstruction
+    deps:
+      - benchmarks/stages/launch.py
+      - benchmarks/train.py
+      - benchmarks/evaluate.py
+      - benchmarks/metrics.py
+      - benchmarks/timing.py
+      - benchmarks/runtime.py
+      - benchmarks/batches.py
+      - benchmarks/rundata.py
+      - methods
+      - data_pipelines/prepared.py
+      - data_pipelines/sampling.py
+      - data_pipelines/hierarchy.py
+      - data_pipelines/parameterize.py
+      - data_pipelines/spherical.py
+      - conf/dataset/${item.dataset}.yaml
+      - conf/method/${item.method}.yaml
+      - conf/task/reconstruction.yaml
+      - ${paths.data}/prepared/${item.dataset}-${dataset.size}
+      - ${paths.data}/sphere/${item.dataset}-${dataset.size}
+      - ${paths.data}/hierarchy/${item.dataset}-${dataset.size}
+    params:
+      - params.yaml:      # all of it: the launcher forwards any changed key to the run
+    outs:
+      - ${matrix.runs}/reconstruction/${item.dataset}/${item.method}
+    metrics:
+      - results/runs/reconstruction/${item.dataset}/${item.method}/metrics.json:
+          cache: false
+
+  # Task 2, super-resolution (paper Figs.: SIS vs BCI, ablation): only this task's valid dataset × method pairs.
+  train_super_resolution:
+    matrix:
+      dataset: ${matrix.datasets}
+      method: ${matrix.super_resolution_methods}
+    cmd: python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=super_resolution
+    deps:
+      - benchmarks/stages/launch.py
+      - benchmarks/train.py
+      - benchmarks/evaluate.py
+      - benchmarks/metrics.py
+      - benchmarks/timing.py
+      - benchmarks/runtime.py
+      - benchmarks/batches.py
+      - benchmarks/rundata.py
+      - methods
+      - data_pipelines/prepared.py
+      - data_pipelines/sampling.py
+      - data_pipelines/hierarchy.py
+      - data_pipelines/parameterize.py
+      - data_pipelines/spherical.py
+      - conf/dataset/${item.dataset}.yaml
+      - conf/method/${item.method}.yaml
+      - conf/task/super_resolution.yaml
+      - ${paths.data}/prepared/${item.dataset}-${dataset.size}
+      - ${paths.data}/sphere/${item.dataset}-${dataset.size}
+      - ${paths.data}/hierarchy/${item.dataset}-${dataset.size}
+    params:
+      - params.yaml:      # all of it: the launcher forwards any changed key to the run
+    outs:
+      - ${matrix.runs}/super_resolution/${item.dataset}/${item.method}
+    metrics:
+      - results/runs/super_resolution/${item.dataset}/${item.method}/metrics.json:
+          cache: false
+
+  report:
+    cmd: >-
+      python -m benchmarks.report --runs ${matrix.runs} --out results
+      --data ${paths.data} --size ${dataset.size}
+    deps:
+      - benchmarks/report.py
+      - benchmarks/tables.py
+      - benchmarks/plots.py
+      - benchmarks/paper.py
+      - benchmarks/stages/matrix.yaml
+      - ${matrix.runs}/reconstruction
+      - ${matrix.runs}/super_resolution
+      - ${paths.data}/sphere
+      - ${paths.data}/prepared
+    params:
+      - paths.data
+      - dataset.size
+    outs:
+      - results/tables/table1.csv:
+          cache: false
+      - results/tables/table1.md:
+          cache: false
+      - results/tables/table1.tex:
+          cache: false
+      - results/tables/super_resolution.csv:
+          cache: false
+      - results/tables/super_resolution.md:
+          cache: false
+      - results/tables/super_resolution.tex:
+          cache: false
+      - results/tables/parameterization_quality.csv:
+          cache: false
+      - results/tables/parameterization_quality.md:
+          cache: false
+      - results/plots/super_resolution.pdf:
+          cache: false
+      - results/plots/ablation.pdf:
+          cache: false
+      - results/plots/qualitative.pdf:
+          cache: false
+      - results/plots/spherical.pdf:
+          cache: false
+      - results/README.md:
+          cache: false
+    plots:   # images: `dvc plots show` only embeds them; the figures are made by matplotlib
+      - results/plots/super_resolution.png:
+          cache: false
+      - results/plots/ablation.png:
+          cache: false
+      - results/plots/qualitative.png:
+          cache: false
+      - results/plots/spherical.png:
+          cache: false

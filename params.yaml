@@ -1,0 +1,74 @@
+seed: 2
+seeds: null
+out_dir: null
+profile_name: quick
+paths:
+  data: data
+  prepared: data/prepared/synth_face-small
+  sphere: data/sphere/synth_face-small
+  hierarchy: data/hierarchy/synth_face-small
+train:
+  epochs: 8
+  batch_size: 64
+  lr: 0.001
+  lr_decay: 0.98
+  weight_decay: 5.0e-05
+  laplacian: uniform_l1
+  laplacian_weight: 0.05
+  device: auto
+  deterministic: true
+  threads: null
+  steps_per_epoch: null
+  max_steps: null
+  stop_after_epoch: null
+  progress: auto
+params:
+  count: decoder
+  budget_scale: 0.125
+  budget: null
+eval:
+  batch_size: 64
+  checkpoint: best
+  timing_repeats: 3
+  timing_warmup: 1
+  sr_points:
+  - 500
+  - 1000
+  - 1500
+  dense: true
+  dense_levels: 1
+  dense_max_meshes: 256
+  dense_upsample_methods:
+  - bci
+dataset:
+  name: synth_face
+  source: synthetic
+  kind: face
+  size: small
+  seed: 0
+  split: runs
+  test_fraction: 0.1
+  run_length: 10
+  test_expression: null
+  val: random
+  val_size: 100
+  parts: null
+  nominal_vertices: 5023
+method:
+  _target_: methods.sis.SIS
+  name: sis
+  latent: 64
+  n_freqs: 10
+  fourier_scale: pi
+  depths: null
+  widths: null
+  width: null
+  width_ratios: null
+  activation: gelu
+  family: face
+  budget: null
+  budget_scale: 0.125
+  count: decoder
+task:
+  name: reconstruction
+  normalize: true
