@@ -87,7 +87,10 @@ def render_dataset(ds, path, frame_picks, view, title_extra=""):
                  f"{len(ds.F)} faces, {len(ds)} meshes in {len(ds.sequence_names)} sequences{title_extra}", fontsize=10)
     ax = fig.add_subplot(1, n, 1, projection="3d")
     draw_mesh(ax, ds.template_V, ds.F, _part_colours(ds), view=view)
-    ax.set_title("template: " + ", ".join(ds.part_names), fontsize=7)
+    names = ds.part_names
+    half = (len(names) + 1) // 2
+    ax.set_title("template by part: " + ", ".join(names[:half]) + ",\n" + ", ".join(names[half:])
+                 + ("" if ds.labels is None else " (black: faces across cuts)"), fontsize=7)
     colours = np.repeat(SKIN[None], len(ds.F), axis=0)
     if ds.labels is None:
         colours[ds.model.face_comp > 0] = [0.95, 0.95, 0.97]

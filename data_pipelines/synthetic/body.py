@@ -1,0 +1,581 @@
+"""synth_body: a procedural DFAUST-like body dataset (SPEC §2.1).
+
+Template (DFAUST/SMPL-like: one closed genus-0 surface, 6,890 vertices and 13,776 faces at full
+size): the zero level set of a smooth union of round cones and ellipsoids around a 17-joint
+skeleton in an A-pose (height ≈ 1.72 m, y up, z forward, +x the subject's left), meshed with
+``igl.marching_cubes``, decimated with ``igl.decimate`` to exactly 2V − 4 faces and projected
+back onto the level set; the result is
+checked to be closed, manifold, genus 0 and free of degenerate faces.
+
+Part labels: head, torso, left/right arm, left/right leg (6), optionally + left/right hand and
+foot (10). Labels come from clean planes across the neck, each upper arm, each thigh (and wrists,
+ankles), so splitting by label (a face belongs to a part iff its 3 vertices do) gives connected
+genus-0 parts whose cuts open one boundary loop per cut (torso: neck + 2 shoulders + 2 hips).
+
+Variation: subjects (height, limb lengths, girths: per-bone affine maps blended with the skinning
+weights) and motions (13 DFAUST-like sequences) posed by linear blend skinning. The skinning
+weights are a softmax of the per-bone signed distance of the rest position, so every frame is a
+continuous function of the rest-pose position (continuous ground truth at any surface point).
+"""
+from __future__ import annotations
+
+import functools
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import connected_components
+
+from data_pipelines.synthetic import (
+    GENERATOR_VERSION,
+    SyntheticDataset,
+    rotation_matrix,
+    sequence_layout,
+    smoothstep,
+)
+
+TEMPLATE_SIZES = {
+    "tiny": dict(vertices=520, grid=0.012),
+    "small": dict(vertices=1250, grid=0.010),
+    "full": dict(vertices=6890, grid=0.007),  # DFAUST / SMPL: 6,890 vertices, 13,776 faces
+}
+SEQUENCE_SIZES = {
+    "tiny": dict(subjects=2, motions=6, frames=(14, 16)),      # ≤ 192 meshes
+    "small": dict(subjects=4, motions=8, frames=(28, 34)),     # ≈ 1,000 meshes
+    "full": dict(subjects=10, motions=13, frames=(260, 340)),  # ≈ 39k meshes (DFAUST ≈ 41k)
+}
+MOTIONS = [
+    "jumping_jacks", "knee_bends", "punching", "running_on_spot", "hip_sway", "arm_swing",
+    "chicken_wings", "one_leg_jump", "shake_arms", "light_hopping", "shake_shoulders", "twist",
+    "head_nod",
+]  # DFAUST-like motion names (peers §1.3); smaller sizes take a prefix
+
+PARTS6 = ["head", "torso", "left_arm", "right_arm", "left_leg", "right_leg"]
+PARTS10 = PARTS6 + ["left_hand", "right_hand", "left_foot", "right_foot"]
+
+# ---------------------------------------------------------------- skeleton (rest A-pose, metres)
+ARM_ANGLE = np.radians(47.0)  # arm direction below the horizontal
+_aL = np.array([np.cos(ARM_ANGLE), -np.sin(ARM_ANGLE), 0.0])
+_aR = _aL * np.array([-1.0, 1.0, 1.0])
+_shL, _shR = np.array([0.175, 1.40, 0.0]), np.array([-0.175, 1.40, 0.0])
+UPPER_ARM, FOREARM, HAND = 0.29, 0.255, 0.18
+
+
+def _side(v, s):
+    return np.asarray(v, dtype=np.float64) * np.array([s, 1.0, 1.0])
+
+
+JOINT_NAMES = ["pelvis", "spine", "chest", "neck", "head",
+               "l_shoulder", "l_elbow", "l_wrist", "r_shoulder", "r_elbow", "r_wrist",
+               "l_hip", "l_knee", "l_ankle", "r_hip", "r_knee", "r_ankle"]
+PARENTS = np.array([-1, 0, 1, 2, 3, 2, 5, 6, 2, 8, 9, 0, 11, 12, 0, 14, 15])
+J_REST = np.array([
+    [0.0, 0.95, 0.0], [0.0, 1.10, 0.0], [0.0, 1.28, 0.0], [0.0, 1.46, 0.0], [0.0, 1.56, 0.0],
+    _shL, _shL + UPPER_ARM * _aL, _shL + (UPPER_ARM + FOREARM) * _aL,
+    _shR, _shR + UPPER_ARM * _aR, _shR + (UPPER_ARM + FOREARM) * _aR,
+    [0.095, 0.92, 0.0], [0.12, 0.50, 0.0], [0.135, 0.085, -0.01],
+    [-0.095, 0.92, 0.0], [-0.12, 0.50, 0.0], [-0.135, 0.085, -0.01],
+])
+HEEL = {s: _side([0.14, 0.045, -0.04], s) for s in (1, -1)}
+TOE = {s: _side([0.15, 0.035, 0.15], s) for s in (1, -1)}
+SOLE_Y = 0.003  # rest height of the sole reference points (heel and toe bottoms)
+
+
+def _bone_dir(b):
+    """Rest direction of bone b (towards its child / end point)."""
+    ends = {0: [0, 1.10, 0], 1: [0, 1.28, 0], 2: [0, 1.46, 0], 3: [0, 1.56, 0], 4: [0, 1.72, 0],
+            7: J_REST[7] + HAND * _aL, 10: J_REST[10] + HAND * _aR,
+            13: TOE[1], 16: TOE[-1]}
+    children = {5: 6, 6: 7, 8: 9, 9: 10, 11: 12, 12: 13, 14: 15, 15: 16}
+    end = J_REST[children[b]] if b in children else np.asarray(ends[b], dtype=np.float64)
+    d = end - J_REST[b]
+    return d / np.linalg.norm(d)
+
+
+BONE_DIRS = np.array([_bone_dir(b) for b in range(len(J_REST))])
+
+
+def _primitives():
+    """SDF primitives: (kind, params, bone). kinds: 'cone' (a, b, ra, rb), 'ell' (c, R, radii)."""
+    I = np.eye(3)
+    P = [
+        ("ell", (np.array([0.0, 0.94, -0.005]), I, np.array([0.155, 0.12, 0.105])), 0),
+        ("ell", (np.array([0.0, 1.10, 0.005]), I, np.array([0.14, 0.13, 0.10])), 1),
+        ("ell", (np.array([0.0, 1.28, 0.0]), I, np.array([0.165, 0.17, 0.11])), 2),
+        ("cone", (np.array([-0.15, 1.40, -0.01]), np.array([0.15, 1.40, -0.01]), 0.055, 0.055), 2),
+        ("cone", (np.array([0.0, 1.38, 0.0]), np.array([0.0, 1.56, 0.005]), 0.056, 0.05), 3),
+        ("ell", (np.array([0.0, 1.615, 0.015]), I, np.array([0.078, 0.105, 0.095])), 4),
+        ("ell", (np.array([0.0, 1.60, 0.105]), I, np.array([0.014, 0.025, 0.02])), 4),  # nose
+    ]
+    for s, (sh, el, wr), a in ((1, (5, 6, 7), _aL), (-1, (8, 9, 10), _aR)):
+        P.append(("cone", (J_REST[sh], J_REST[el], 0.048, 0.038), sh))
+        P.append(("cone", (J_REST[el], J_REST[wr], 0.036, 0.027), el))
+        Rh = np.stack([a, np.cross([0.0, 0.0, 1.0], a), [0.0, 0.0, 1.0]], axis=1)  # columns: along, across, depth
+        P.append(("ell", (J_REST[wr] + 0.085 * a, Rh, np.array([0.10, 0.045, 0.021])), wr))
+    for s, (hp, kn, an) in ((1, (11, 12, 13)), (-1, (14, 15, 16))):
+        P.append(("cone", (J_REST[hp], J_REST[kn], 0.078, 0.052), hp))
+        P.append(("cone", (J_REST[kn], J_REST[an], 0.05, 0.034), kn))
+        P.append(("cone", (HEEL[s], TOE[s], 0.042, 0.032), an))
+    return P
+
+
+PRIMITIVES = _primitives()
+BLEND = 0.025  # smooth-union radius (m)
+TAU = 0.012  # skinning softness (m): weights = softmax(-bone_distance / TAU)
+
+
+def _sdf_prim(p, kind, prm):
+    if kind == "cone":
+        a, b, ra, rb = prm
+        ab = b - a
+        h = np.clip(((p - a) @ ab) / (ab @ ab), 0.0, 1.0)
+        return np.linalg.norm(p - (a + h[:, None] * ab), axis=1) - (ra + (rb - ra) * h)
+    c, R, r = prm
+    q = (p - c) @ R  # local coordinates
+    k0 = np.linalg.norm(q / r, axis=1)
+    k1 = np.linalg.norm(q / (r * r), axis=1)
+    return k0 * (k0 - 1.0) / np.maximum(k1, 1e-12)
+
+
+def _smin(a, b, k):
+    h = np.maximum(k - np.abs(a - b), 0.0) / k
+    return np.minimum(a, b) - h * h * k * 0.25
+
+
+def body_sdf(p):
+    d = None
+    for kind, prm, _ in PRIMITIVES:
+        di = _sdf_prim(p, kind, prm)
+        d = di if d is None else _smin(d, di, BLEND)
+    return d
+
+
+def skin_weights(p):
+    """(n, J) LBS weights: softmax over bones of −(distance to the bone's primitives)/TAU."""
+    n_j = len(J_REST)
+    D = np.full((len(p), n_j), np.inf)
+    for kind, prm, bone in PRIMITIVES:
+        D[:, bone] = np.minimum(D[:, bone], _sdf_prim(p, kind, prm))
+    logits = -D / TAU
+    logits -= logits.max(axis=1, keepdims=True)
+    W = np.exp(logits)
+    return W / W.sum(axis=1, keepdims=True)
+
+
+# ---------------------------------------------------------------- template mesh
+
+def _edges(F):
+    return np.sort(np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]]), axis=1)
+
+
+def _euler_and_edges(V, F):
+    u, c = np.unique(_edges(F), axis=0, return_counts=True)
+    return len(V) - len(u) + len(F), c
+
+
+@functools.lru_cache(maxsize=4)
+def body_mesh(size: str):
+    """(V, F) of the closed genus-0 body template at ``size`` (marching cubes + qslim)."""
+    import igl
+
+    cfg = TEMPLATE_SIZES[size]
+    hgrid = cfg["grid"]
+    lo = np.array([-0.78, -0.02, -0.14])
+    hi = np.array([0.78, 1.75, 0.21])
+    n = np.ceil((hi - lo) / hgrid).astype(int) + 1
+    xs, ys, zs = (lo[i] + hgrid * np.arange(n[i]) for i in range(3))
+    # igl layout: S(x + y*nx + z*nx*ny)
+    Z, Y, X = np.meshgrid(zs, ys, xs, indexing="ij")
+    GV = np.stack([X.ravel(), Y.ravel(), Z.ravel()], axis=1)
+    S = _narrow_band_sdf(xs, ys, zs, hgrid) + 1e-7  # never exactly 0 at a corner (no degenerate faces)
+    V, F, _ = igl.marching_cubes(S, GV, int(n[0]), int(n[1]), int(n[2]), 0.0)
+    V, F = _largest_component(V, F)
+    target_faces = 2 * cfg["vertices"] - 4
+    # igl.decimate (shortest-edge collapse, midpoint placement) keeps triangles well shaped (qslim
+    # makes long slivers along the limbs); then project the vertices back onto the level set.
+    U, G, _, _ = igl.decimate(np.asfortranarray(V), np.asfortranarray(F.astype(np.int32)), int(target_faces))
+    U, G = _compact(U, G)
+    U = _project_to_surface(U, G)
+    if _signed_volume(U, G) < 0:
+        G = G[:, [0, 2, 1]]
+    _check_closed_genus0(U, G, f"synth_body/{size} template")
+    return np.ascontiguousarray(U), np.ascontiguousarray(G)
+
+
+def _narrow_band_sdf(xs, ys, zs, h, step=4):
+    """SDF on the grid (z, y, x order, flattened), exact only in a band around the surface.
+
+    Coarse samples every ``step`` cells; a fine sample whose nearest coarse sample (at most
+    √3·step/2 cells away) is more than that + 2 cells from the surface keeps the coarse value: the
+    SDF is ≈ 1-Lipschitz, so neither it nor its grid neighbours can change sign there.
+    """
+    cz, cy, cx = np.arange(0, len(zs), step), np.arange(0, len(ys), step), np.arange(0, len(xs), step)
+    CZ, CY, CX = np.meshgrid(zs[cz], ys[cy], xs[cx], indexing="ij")
+    coarse = body_sdf(np.stack([CX.ravel(), CY.ravel(), CZ.ravel()], 1)).reshape(CZ.shape)
+    iz = np.minimum(np.round(np.arange(len(zs)) / step).astype(int), len(cz) - 1)
+    iy = np.minimum(np.round(np.arange(len(ys)) / step).astype(int), len(cy) - 1)
+    ix = np.minimum(np.round(np.arange(len(xs)) / step).astype(int), len(cx) - 1)
+    S = coarse[np.ix_(iz, iy, ix)].copy()
+    band = np.abs(S) < (0.5 * np.sqrt(3.0) * step + 2.0) * h  # nearest coarse sample + 2 cells
+    kz, ky, kx = np.nonzero(band)
+    S[band] = body_sdf(np.stack([xs[kx], ys[ky], zs[kz]], 1))
+    return S.ravel()
+
+
+def _face_normals(V, F):
+    n = np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]])
+    return n / np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-30)
+
+
+def _project_to_surface(V, F, steps=3, eps=1e-5):
+    """Newton steps onto body_sdf = 0, undone for any vertex whose faces would turn > 60°."""
+    n0 = _face_normals(V, F)
+    U = V.copy()
+    for _ in range(steps):
+        d = body_sdf(U)
+        g = np.stack([(body_sdf(U + eps * e) - body_sdf(U - eps * e)) / (2 * eps) for e in np.eye(3)], 1)
+        U = U - (d / np.maximum((g * g).sum(1), 1e-12))[:, None] * g
+    bad = (_face_normals(U, F) * n0).sum(1) < 0.5
+    U[np.unique(F[bad])] = V[np.unique(F[bad])]
+    return U
+
+
+def _compact(V, F):
+    used = np.unique(F)
+    remap = -np.ones(len(V), dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return np.asarray(V[used], dtype=np.float64), remap[np.asarray(F, dtype=np.int64)]
+
+
+def _largest_component(V, F):
+    F = np.asarray(F, dtype=np.int64)
+    A = _vertex_adjacency(F, len(V))
+    nc, lab = connected_components(A, directed=False)
+    if nc > 1:
+        big = np.bincount(lab[F[:, 0]]).argmax()
+        F = F[lab[F[:, 0]] == big]
+    return _compact(np.asarray(V, dtype=np.float64), F)
+
+
+def _vertex_adjacency(F, n):
+    E = _edges(F)
+    return sp.coo_matrix((np.ones(len(E)), (E[:, 0], E[:, 1])), shape=(n, n)).tocsr()
+
+
+def _signed_volume(V, F):
+    a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def _check_closed_genus0(V, F, where):
+    chi, counts = _euler_and_edges(V, F)
+    dbl = np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
+    nc, _ = connected_components(_vertex_adjacency(F, len(V)), directed=False)
+    if chi != 2 or counts.min() != 2 or counts.max() != 2 or nc != 1 or dbl.min() <= 1e-12:
+        raise RuntimeError(f"{where}: not a closed connected genus-0 mesh (χ={chi}, edge uses "
+                           f"{counts.min()}..{counts.max()}, components={nc}, min 2·area={dbl.min():.3g})")
+
+
+# ---------------------------------------------------------------- part labels
+
+def _line_dist(p, c, a):
+    d = p - c
+    return np.linalg.norm(d - (d @ a)[:, None] * a, axis=1)
+
+
+def raw_labels(V, parts):
+    """Per-vertex part label from cut planes (before clean-up)."""
+    lab = np.full(len(V), PARTS6.index("torso"), dtype=np.int64)
+    names = PARTS10 if parts == 10 else PARTS6
+    for s, side in ((1, "left"), (-1, "right")):
+        hip = J_REST[11 if s == 1 else 14]
+        ank = J_REST[13 if s == 1 else 16]
+        a = (ank - hip) / np.linalg.norm(ank - hip)
+        leg = ((V - (hip + 0.15 * a)) @ a > 0) & (_line_dist(V, hip, a) < 0.2) & (s * V[:, 0] > 0)
+        lab[leg] = names.index(f"{side}_leg")
+        if parts == 10:
+            foot = leg & ((V - (ank - 0.03 * a)) @ a > 0)
+            lab[foot] = names.index(f"{side}_foot")
+        sh = J_REST[5 if s == 1 else 8]
+        wr = J_REST[7 if s == 1 else 10]
+        a = _aL if s == 1 else _aR
+        arm = ((V - (sh + 0.075 * a)) @ a > 0) & (_line_dist(V, sh, a) < 0.11)
+        lab[arm] = names.index(f"{side}_arm")
+        if parts == 10:
+            hand = arm & ((V - (wr + 0.01 * a)) @ a > 0)
+            lab[hand] = names.index(f"{side}_hand")
+    head = (V[:, 1] > 1.475) & (np.hypot(V[:, 0], V[:, 2]) < 0.16)
+    lab[head] = names.index("head")
+    return lab
+
+
+def clean_labels(F, lab, n_vertices, max_iter=50):
+    """Relabel stray vertices so each part (faces with 3 equal labels) is one manifold patch.
+
+    A vertex moves to the most common other label among its neighbours when it has no face of its
+    own part, pinches its part's boundary (boundary degree > 2), or lies in a minor component.
+    """
+    lab = lab.copy()
+    A = _vertex_adjacency(F, n_vertices)
+    A = (A + A.T).tocsr()
+    for _ in range(max_iter):
+        bad = np.zeros(n_vertices, dtype=bool)
+        fl = lab[F]
+        same = (fl[:, 0] == fl[:, 1]) & (fl[:, 1] == fl[:, 2])
+        has = np.zeros(n_vertices, dtype=bool)
+        has[F[same].ravel()] = True
+        bad |= ~has
+        for l in np.unique(lab):
+            Fl = F[same & (fl[:, 0] == l)]
+            if len(Fl) == 0:
+                continue
+            u, c = np.unique(_edges(Fl), axis=0, return_counts=True)
+            be = u[c == 1]
+            deg = np.bincount(be.ravel(), minlength=n_vertices)
+            bad |= deg > 2
+            nc, comp = connected_components(_vertex_adjacency(Fl, n_vertices), directed=False)
+            verts = np.unique(Fl)
+            cv = comp[verts]
+            if len(np.unique(cv)) > 1:
+                main = np.bincount(cv).argmax()
+                bad[verts[cv != main]] = True
+        if not bad.any():
+            return lab
+        new = lab.copy()
+        for v in np.flatnonzero(bad):
+            nb = A.indices[A.indptr[v]:A.indptr[v + 1]]
+            other = lab[nb][lab[nb] != lab[v]]
+            if len(other):
+                new[v] = np.bincount(other).argmax()
+        lab = new
+    raise RuntimeError("synth_body: part labels did not converge to clean cuts")
+
+
+@functools.lru_cache(maxsize=8)
+def body_template(size: str, parts: int):
+    V, F = body_mesh(size)
+    lab = clean_labels(F, raw_labels(V, parts), len(V))
+    for a in (V, F, lab):
+        a.setflags(write=False)
+    return V, F, lab
+
+
+# ---------------------------------------------------------------- motions
+
+EX, EY, EZ = np.eye(3)
+
+
+def _fwd_axis(b):
+    """Axis whose positive rotation swings bone b's rest direction towards +z (forward)."""
+    ax = np.cross(BONE_DIRS[b], EZ)
+    return ax / np.linalg.norm(ax)
+
+
+def motion_pose(name, t, cycles, amp):
+    """Local joint rotation vectors (J,3), hop height (m) and root offset (3,) at phase t ∈ [0,1]."""
+    env = np.sin(np.pi * t) ** 2
+    ph = 2 * np.pi * cycles * t
+    S = np.sin(ph)
+    C1 = 0.5 * (1 - np.cos(ph))
+    C2 = 0.5 * (1 + np.cos(ph))
+    r = np.zeros((len(J_REST), 3))
+    hop = 0.0
+    off = np.zeros(3)
+    a = amp * env
+    shL, elL, wrL, shR, elR, wrR = 5, 6, 7, 8, 9, 10
+    hpL, knL, anL, hpR, knR, anR = 11, 12, 13, 14, 15, 16
+
+    def arm(sh, el, s, fwd=0.0, up=0.0, elbow=0.0):
+        r[sh] += fwd * _fwd_axis(sh) + up * s * EZ
+        r[el] += elbow * _fwd_axis(el)
+
+    def leg(hp, kn, an, s, flex=0.0, knee=0.0, out=0.0):
+        r[hp] += -flex * EX + out * s * EZ
+        r[kn] += knee * EX
+        r[an] += -(knee - flex) * EX  # keep the foot level
+
+    if name == "jumping_jacks":
+        arm(shL, elL, 1, up=1.5 * a * C1)
+        arm(shR, elR, -1, up=1.5 * a * C1)
+        leg(hpL, knL, anL, 1, out=0.22 * a * C1)
+        leg(hpR, knR, anR, -1, out=0.22 * a * C1)
+        hop = 0.05 * a * np.sin(ph) ** 2
+    elif name == "knee_bends":
+        for (hp, kn, an, s) in ((hpL, knL, anL, 1), (hpR, knR, anR, -1)):
+            leg(hp, kn, an, s, flex=1.0 * a * C1, knee=1.7 * a * C1)
+        r[1] += 0.35 * a * C1 * EX
+        arm(shL, elL, 1, fwd=0.9 * a * C1)
+        arm(shR, elR, -1, fwd=0.9 * a * C1)
+    elif name == "punching":
+        arm(shL, elL, 1, fwd=a * (0.4 + 0.9 * C1), up=-0.4 * a * C1, elbow=a * 1.6 * (1 - C1))
+        arm(shR, elR, -1, fwd=a * (0.4 + 0.9 * C2), up=-0.4 * a * C2, elbow=a * 1.6 * (1 - C2))
+        r[2] += 0.3 * a * (C2 - C1) * EY
+    elif name == "running_on_spot":
+        leg(hpL, knL, anL, 1, flex=1.0 * a * C1, knee=1.6 * a * C1)
+        leg(hpR, knR, anR, -1, flex=1.0 * a * C2, knee=1.6 * a * C2)
+        arm(shL, elL, 1, fwd=0.6 * a * (C2 - C1), elbow=1.3 * a)
+        arm(shR, elR, -1, fwd=0.6 * a * (C1 - C2), elbow=1.3 * a)
+        hop = 0.02 * a * np.sin(ph) ** 2
+    elif name == "hip_sway":
+        off = np.array([0.05 * a * S, 0.0, 0.0])
+        r[0] += 0.12 * a * S * EZ
+        r[1] -= 0.12 * a * S * EZ
+        r[hpL] -= 0.12 * a * S * EZ
+        r[hpR] -= 0.12 * a * S * EZ
+        arm(shL, elL, 1, up=0.3 * a)
+        arm(shR, elR, -1, up=0.3 * a)
+    elif name == "arm_swing":
+        arm(shL, elL, 1, fwd=0.8 * a * S, elbow=0.35 * a)
+        arm(shR, elR, -1, fwd=-0.8 * a * S, elbow=0.35 * a)
+    elif name == "chicken_wings":
+        arm(shL, elL, 1, fwd=-0.2 * a, up=0.7 * a * C1, elbow=2.0 * a)
+        arm(shR, elR, -1, fwd=-0.2 * a, up=0.7 * a * C1, elbow=2.0 * a)
+    elif name == "one_leg_jump":
+        leg(hpL, knL, anL, 1, flex=0.4 * a, knee=1.3 * a)
+        arm(shL, elL, 1, up=0.4 * a)
+        arm(shR, elR, -1, up=0.4 * a)
+        hop = 0.07 * a * np.sin(ph) ** 2
+    elif name == "shake_arms":
+        S3 = np.sin(3 * ph)
+        arm(shL, elL, 1, up=0.35 * a * S3 + 0.3 * a, elbow=0.4 * a * (1 + S3) / 2)
+        arm(shR, elR, -1, up=-0.35 * a * S3 + 0.3 * a, elbow=0.4 * a * (1 - S3) / 2)
+        r[wrL] += 0.5 * a * S3 * _fwd_axis(wrL)
+        r[wrR] -= 0.5 * a * S3 * _fwd_axis(wrR)
+    elif name == "light_hopping":
+        for (hp, kn, an, s) in ((hpL, knL, anL, 1), (hpR, knR, anR, -1)):
+            leg(hp, kn, an, s, flex=0.15 * a * C1, knee=0.3 * a * C1)
+        hop = 0.035 * a * np.sin(2 * ph) ** 2
+    elif name == "shake_shoulders":
+        arm(shL, elL, 1, up=0.3 * a * S, elbow=0.3 * a)
+        arm(shR, elR, -1, up=-0.3 * a * S, elbow=0.3 * a)
+        r[2] += 0.08 * a * S * EZ
+    elif name == "twist":
+        r[1] += 0.35 * a * S * EY
+        r[2] += 0.35 * a * S * EY
+        r[4] -= 0.3 * a * S * EY
+        arm(shL, elL, 1, up=0.5 * a)
+        arm(shR, elR, -1, up=0.5 * a)
+    elif name == "head_nod":
+        r[3] += 0.35 * a * S * EX
+        r[4] += 0.5 * a * np.sin(0.5 * ph) * EY
+        r[1] += 0.15 * a * EX
+    else:  # pragma: no cover - names come from MOTIONS
+        raise ValueError(name)
+    return r, hop, off
+
+
+class BodyModel:
+    """Subject shape + LBS posing of the body template; see the module docstring."""
+
+    def __init__(self, V, F, subjects, seq_subject, seq_motion, seq_len, seq_amp, seq_cycles):
+        self.V, self.F = V, F
+        self.subjects = subjects
+        self.seq_subject, self.seq_motion, self.seq_len = seq_subject, seq_motion, seq_len
+        self.seq_amp, self.seq_cycles = seq_amp, seq_cycles
+        self._subject_cache = {}
+        self._vertex_query = self.prepare_points(V, None)
+        self.frame_sequence = self.frame_index = None
+
+    def prepare_points(self, P, face_ids):
+        return {"P": P, "W": skin_weights(P)}
+
+    def subject_shape(self, k):
+        """Per-bone linear maps L (J,3,3) and subject rest joints Js (J,3) of subject k."""
+        if k in self._subject_cache:
+            return self._subject_cache[k]
+        sub = self.subjects[k]
+        groups = {0: "torso", 1: "torso", 2: "torso", 3: "torso", 4: "head",
+                  5: "arm", 6: "arm", 7: "arm", 8: "arm", 9: "arm", 10: "arm",
+                  11: "leg", 12: "leg", 13: "leg", 14: "leg", 15: "leg", 16: "leg"}
+        L = np.empty((len(J_REST), 3, 3))
+        for b in range(len(J_REST)):
+            g = groups[b]
+            a = BONE_DIRS[b]
+            aa = np.outer(a, a)
+            if g == "head":
+                L[b] = sub["height"] * sub["head"] * np.eye(3)
+            else:
+                L[b] = sub["height"] * (sub[f"len_{g}"] * aa + sub[f"girth_{g}"] * (np.eye(3) - aa))
+        Js = np.empty_like(J_REST)
+        Js[0] = J_REST[0]
+        for b in range(1, len(J_REST)):
+            p = PARENTS[b]
+            Js[b] = Js[p] + L[p] @ (J_REST[b] - J_REST[p])
+        self._subject_cache[k] = (L, Js)
+        return L, Js
+
+    def bone_transforms(self, i):
+        """Per-bone affine maps rest → posed: (A (J,3,3), t (J,3)) for frame i."""
+        s = int(self.frame_sequence[i])
+        t = self.frame_index[i] / max(self.seq_len[s] - 1, 1)
+        L, Js = self.subject_shape(int(self.seq_subject[s]))
+        rot, hop, off = motion_pose(MOTIONS[int(self.seq_motion[s])], t, self.seq_cycles[s], self.seq_amp[s])
+        n = len(J_REST)
+        Rg = np.empty((n, 3, 3))
+        X = np.empty((n, 3))
+        for b in range(n):
+            R = rotation_matrix(rot[b])
+            p = PARENTS[b]
+            if p < 0:
+                Rg[b], X[b] = R, Js[b] + off
+            else:
+                Rg[b] = Rg[p] @ R
+                X[b] = X[p] + Rg[p] @ (Js[b] - Js[p])
+        A = Rg @ L
+        tr = X - np.einsum("bij,bj->bi", A, J_REST)
+        # ground contact: lowest sole reference point at rest sole height (+ hop)
+        soles = []
+        for an, s_ in ((13, 1), (16, -1)):
+            for q in (HEEL[s_], TOE[s_]):
+                soles.append(A[an] @ (q - np.array([0.0, 0.042 if q is HEEL[s_] else 0.032, 0.0])) + tr[an])
+        lift = SOLE_Y - min(p_[1] for p_ in soles) + hop
+        tr[:, 1] += lift
+        return A, tr
+
+    def deform_vertices(self, i):
+        return self.deform(self._vertex_query, i)
+
+    def deform(self, q, i):
+        A, tr = self.bone_transforms(i)
+        W, P = q["W"], q["P"]
+        M = np.concatenate([A.reshape(len(A), 9), tr], axis=1)  # (J, 12)
+        WM = W @ M  # (n, 12)
+        return np.einsum("nij,nj->ni", WM[:, :9].reshape(-1, 3, 3), P) + WM[:, 9:]
+
+
+def make_body(size: str, seed: int, parts: int = 6) -> SyntheticDataset:
+    """synth_body at ``size`` from ``seed`` with 6 or 10 labelled parts."""
+    V, F, lab = body_template(size, parts)
+    cfg = SEQUENCE_SIZES[size]
+    rng = np.random.default_rng([seed, 6890])
+    n_sub, n_mot = cfg["subjects"], cfg["motions"]
+    subjects = []
+    for _ in range(n_sub):
+        subjects.append({
+            "height": rng.uniform(0.92, 1.08), "head": rng.uniform(0.95, 1.05),
+            "len_torso": rng.uniform(0.94, 1.06), "len_arm": rng.uniform(0.93, 1.07), "len_leg": rng.uniform(0.93, 1.07),
+            "girth_torso": rng.uniform(0.85, 1.25), "girth_arm": rng.uniform(0.85, 1.2), "girth_leg": rng.uniform(0.85, 1.2),
+        })
+    seq_subject = np.repeat(np.arange(n_sub), n_mot)
+    seq_motion = np.tile(np.arange(n_mot), n_sub)
+    n_seq = n_sub * n_mot
+    lo, hi = cfg["frames"]
+    seq_len = rng.integers(lo, hi + 1, n_seq).astype(np.int64)
+    seq_amp = rng.uniform(0.8, 1.15, n_seq)
+    seq_cycles = np.maximum(1, np.round(seq_len / 75.0)).astype(np.float64)
+    frame_sequence, frame_index = sequence_layout(seq_len)
+    model = BodyModel(V, F, subjects, seq_subject, seq_motion, seq_len, seq_amp, seq_cycles)
+    model.frame_sequence, model.frame_index = frame_sequence, frame_index
+    names = [f"subject{int(k):02d}/{MOTIONS[int(m)]}" for k, m in zip(seq_subject, seq_motion)]
+    part_names = PARTS10 if parts == 10 else PARTS6
+    params = {
+        "name": "synth_body", "size": size, "seed": int(seed), "generator_version": GENERATOR_VERSION,
+        "parts": int(parts), "subjects": n_sub, "motions": MOTIONS[:n_mot], "sequences": n_seq,
+        "frames": int(seq_len.sum()), "frames_per_sequence": [int(lo), int(hi)],
+        "template_vertices": int(len(V)), "template_faces": int(len(F)),
+        "part_vertices": [int((lab == j).sum()) for j in range(len(part_names))],
+    }
+    return SyntheticDataset(
+        name="synth_body", template_V=V, F=F, labels=np.asarray(lab), part_names=list(part_names),
+        sequence_names=names, frame_sequence=frame_sequence, frame_index=frame_index,
+        params=params, model=model,
+    )
