@@ -120,7 +120,15 @@ def test_missing_runs_error_names_folders(tmp_path):
     assert not (tmp_path / "results" / "tables" / "table1.csv").exists()
 
 
-def test_allow_missing_marks_rows(tmp_path):
+@pytest.fixture
+def no_figures(monkeypatch):
+    """Skip rendering (tables-only tests): save_figure closes the figure and writes nothing."""
+    import matplotlib.pyplot as plt
+
+    monkeypatch.setattr(rep.plots, "save_figure", lambda fig, stem: (plt.close(fig), [])[1])
+
+
+def test_allow_missing_marks_rows(tmp_path, no_figures):
     make_fake_runs(tmp_path / "runs", skip={("reconstruction", "synth_body", "feastnet"),
                                             ("super_resolution", "synth_face", "bci")})
     rep.report(tmp_path / "runs", tmp_path / "results", strict=False)
@@ -142,7 +150,7 @@ def test_bad_metrics_field_named(tmp_path):
         rep.report(tmp_path / "runs", tmp_path / "results")
 
 
-def test_cli(tmp_path, capsys):
+def test_cli(tmp_path, capsys, no_figures):
     make_fake_runs(tmp_path / "runs")
     written = rep.main(["--runs", str(tmp_path / "runs"), "--out", str(tmp_path / "res")])
     out = capsys.readouterr().out.splitlines()

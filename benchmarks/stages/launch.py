@@ -216,8 +216,11 @@ def user_overrides(params: Mapping[str, Any]) -> tuple[dict[str, str], dict[str,
              if k not in base_keys and not any(k.startswith(b + ".") for b in base_keys)}
     changed.update(added)
     # Check: base + changes, resolved, must be params.yaml exactly.
-    check = compose([f"{g}={c}" for g, c in choices.items()] +
-                    [f"{'++' if k in added else ''}{k}={format_value(v)}" for k, v in changed.items()])
+    if changed:
+        check = compose([f"{g}={c}" for g, c in choices.items()] +
+                        [f"{'++' if k in added else ''}{k}={format_value(v)}" for k, v in changed.items()])
+    else:
+        check = base.copy()
     OmegaConf.resolve(check)
     got = _flat(OmegaConf.to_container(check))
     bad = sorted(k for k in set(got) | set(flat_params) if got.get(k, _ABSENT) != flat_params.get(k, _ABSENT))
@@ -265,7 +268,7 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
             skipped.append(key)
     if skipped:
         print(f"launch: not passed to this run (its config has no such key): {', '.join(skipped)}")
-    cfg = compose(groups + passed)
+    cfg = compose(groups + passed) if passed else cfg0
     return groups + passed, cfg
 
 

@@ -1,0 +1,301 @@
+"""dvc.yaml / params.yaml / .dvc/config: structure, no drift from conf/, the launcher, and a
+no-change `dvc repro` on a reduced copy of the real pipeline with fake entry points."""
+from __future__ import annotations
+
+import configparser
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+import yaml
+
+from benchmarks.stages import launch
+
+REPO = Path(__file__).resolve().parents[1]
+MATRIX = yaml.safe_load((REPO / "benchmarks/stages/matrix.yaml").read_text())["matrix"]
+DVC = [sys.executable, "-m", "dvc"]
+VALID = {
+    "reconstruction": {"sis", "lsa_small", "feastnet", "tdeform"},
+    "super_resolution": {"sis_local", "sis_wo_fusion", "bci"},
+}
+
+
+def _dvc(*args, cwd=REPO, env=None, check=True):
+    res = subprocess.run(DVC + list(args), cwd=cwd, env=env, capture_output=True, text=True)
+    if check and res.returncode != 0:
+        raise AssertionError(f"dvc {' '.join(args)} failed:\n{res.stdout}\n{res.stderr}")
+    return res
+
+
+@pytest.fixture(scope="module")
+def stage_names() -> list[str]:
+    out = _dvc("stage", "list", "--name-only").stdout.split()
+    assert out, "dvc stage list returned nothing"
+    return out
+
+
+def test_matrix_expands_to_valid_pairs_only(stage_names):
+    trains = {n for n in stage_names if n.startswith("train_")}
+    expected = {f"train_{task}@{ds}-{m}" for task, methods in VALID.items() for ds in ("synth_face", "synth_body")
+                for m in methods}
+    assert trains == expected
+    assert {m for m in MATRIX["reconstruction_methods"]} == VALID["reconstruction"]
+    assert {m for m in MATRIX["super_resolution_methods"]} == VALID["super_resolution"]
+    for kind in ("prepare", "parameterize", "hierarchy"):
+        assert {n for n in stage_names if n.startswith(kind + "@")} == {f"{kind}@{d}" for d in MATRIX["datasets"]}
+    assert "report" in stage_names
+
+
+def test_stage_structure():
+    spec = yaml.safe_load((REPO / "dvc.yaml").read_text())
+    stages = spec["stages"]
+    for name, st in stages.items():
+        body = st.get("do", st)
+        assert body["cmd"].startswith("python -m "), name
+        assert body.get("deps"), f"{name}: no deps"
+        assert body.get("outs"), f"{name}: no outs"
+        for dep in body["deps"]:
+            if "${" not in dep and not dep.startswith(("data/", "runs/")):
+                assert (REPO / dep).exists(), f"{name}: dependency {dep} does not exist"
+        assert "params" in body, f"{name}: no params"
+    for task in VALID:
+        st = stages[f"train_{task}"]
+        assert set(st["matrix"]) == {"dataset", "method"}
+        (metric,) = st["metrics"]
+        (path, opts), = metric.items()
+        assert path.endswith("metrics.json") and opts["cache"] is False
+        assert st["params"] == [{"params.yaml": None}], "train stages track all of params.yaml"
+        assert f"conf/task/{task}.yaml" in st["deps"]
+    rep = stages["report"]
+    outs = {k: v for o in rep["outs"] for k, v in o.items()}
+    plots = {k: v for o in rep["plots"] for k, v in o.items()}
+    for path, opts in {**outs, **plots}.items():
+        assert path.startswith("results/") and opts["cache"] is False, path
+    for stem in ("table1", "super_resolution"):
+        for ext in ("csv", "md", "tex"):
+            assert f"results/tables/{stem}.{ext}" in outs
+    for fig in ("super_resolution", "ablation", "qualitative", "spherical"):
+        assert f"results/plots/{fig}.png" in plots and f"results/plots/{fig}.pdf" in outs
+    assert "results/README.md" in outs
+
+
+def test_dvc_config_hydra():
+    cp = configparser.ConfigParser()
+    cp.read(REPO / ".dvc/config")
+    assert cp["hydra"]["enabled"] == "true"
+    assert cp["hydra"]["config_dir"] == "conf"
+    assert cp["hydra"]["config_name"] == "config"
+
+
+def test_params_yaml_is_the_default_composition():
+    committed = yaml.safe_load((REPO / "params.yaml").read_text())
+    composed = launch.composed_params()
+    committed.pop("hydra", None)
+    composed.pop("hydra", None)
+    if committed != composed:
+        flat_a, flat_b = launch._flat(committed), launch._flat(composed)
+        diff = sorted(k for k in set(flat_a) | set(flat_b) if flat_a.get(k, "<absent>") != flat_b.get(k, "<absent>"))
+        pytest.fail("params.yaml drifted from conf/ (regenerate: python -m benchmarks.stages.launch params): "
+                    + ", ".join(f"{k}: {flat_a.get(k, '<absent>')!r} → {flat_b.get(k, '<absent>')!r}" for k in diff[:10]))
+
+
+def test_dvc_compose_paper_profile(tmp_path):
+    """What `dvc exp run -S profile=paper` writes (DVC's own compose function) is launchable."""
+    out = launch.write_params(tmp_path / "params.yaml", ["profile=paper"])
+    params = yaml.safe_load(out.read_text())
+    assert params["profile_name"] == "paper" and params["dataset"]["size"] == "full"
+    choices, changed = launch.user_overrides(params)
+    assert choices["profile"] == "paper" and changed == {}
+
+
+@pytest.mark.parametrize("profile", ["test", "quick", "paper"])
+def test_data_paths_match_dvc_yaml(profile):
+    """dvc.yaml's ${paths.data}/<kind>/<dataset>-${dataset.size} is what each run composes."""
+    params = launch.composed_params([f"profile={profile}"])
+    for ds in MATRIX["datasets"]:
+        cfg = launch.compose([f"dataset={ds}", f"profile={profile}"])
+        for kind in ("prepared", "sphere", "hierarchy"):
+            assert str(cfg.paths[kind]) == f"{params['paths']['data']}/{kind}/{ds}-{params['dataset']['size']}"
+
+
+def test_launcher_forwards_changed_leaves(tmp_path):
+    params = launch.composed_params(["profile=test", "train.epochs=3", "method.fourier_scale=2pi", "dataset.size=full"])
+    choices, changed = launch.user_overrides(params)
+    assert choices["profile"] == "test"
+    assert changed == {"train.epochs": 3, "method.fourier_scale": "2pi", "dataset.size": "full"}
+    cmd, cfg = launch.build_command("train", {"dataset": "synth_body", "method": "sis", "task": "reconstruction"}, params)
+    assert cmd[2:7] == ["benchmarks.train", "dataset=synth_body", "method=sis", "task=reconstruction", "profile=test"]
+    assert {"train.epochs=3", "method.fourier_scale=2pi", "dataset.size=full"} <= set(cmd)
+    assert cmd[-1] == "hydra.run.dir=" + str(Path(MATRIX["runs"]) / "reconstruction/synth_body/sis")
+    assert cfg.train.epochs == 3 and cfg.dataset.name == "synth_body" and cfg.dataset.size == "full"
+    cmd, _ = launch.build_command("train", {"dataset": "synth_face", "method": "bci", "task": "super_resolution"}, params)
+    assert not any(c.startswith("method.fourier_scale") for c in cmd), "BCI has no fourier_scale"
+    cmd, _ = launch.build_command("hierarchy", {"dataset": "synth_face"}, params)
+    assert cmd[2:] == ["data_pipelines.hierarchy", "mesh=data/prepared/synth_face-full/template.ply",
+                       "out=data/hierarchy/synth_face-full"]
+
+
+def test_launcher_rejects_inconsistent_params():
+    params = launch.composed_params()
+    params["paths"]["prepared"] = "somewhere/else"
+    with pytest.raises(launch.UserError, match="paths.prepared"):
+        launch.user_overrides(params)
+
+
+@pytest.mark.parametrize("value", ["plain", "2pi", "1e3", "true", "null", "with space", "it's", "a=b", "10", ""])
+def test_format_value_roundtrip(value):
+    from hydra.core.override_parser.overrides_parser import OverridesParser
+
+    parsed = OverridesParser.create().parse_override(f"k={launch.format_value(value)}").value()
+    assert parsed == value
+
+
+# --------------------------------------------------------------------------------------------
+# no-change repro on a reduced copy of the real pipeline
+# --------------------------------------------------------------------------------------------
+FAKE_PREPARE = '''
+import json, sys
+from pathlib import Path
+import hydra
+import numpy as np
+from data_pipelines.mesh_io import write_ply
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+def main(cfg):
+    out = Path(cfg.paths.prepared)
+    out.mkdir(parents=True, exist_ok=True)
+    V = np.array([[1, 0, 0], [-1, 0, 0], [0, 1, 0], [0, -1, 0], [0, 0, 1], [0, 0, -1]], float) * 0.1
+    F = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+    write_ply(out / "template.ply", V, F)
+    (out / "manifest.json").write_text(json.dumps({"size": cfg.dataset.size, "seed": cfg.dataset.seed}))
+
+if __name__ == "__main__":
+    sys.argv += ["hydra.output_subdir=null", "hydra.run.dir=.", "hydra/job_logging=disabled", "hydra/hydra_logging=disabled"]
+    main()
+'''
+FAKE_PARAMETERIZE = '''
+import json, sys
+from pathlib import Path
+import numpy as np
+from data_pipelines.mesh_io import read_mesh
+args = dict(a.split("=", 1) for a in sys.argv[1:])
+V, F = read_mesh(args["mesh"])
+out = Path(args["out"])
+out.mkdir(parents=True, exist_ok=True)
+np.savez(out / "sphere.npz", part=np.zeros(len(V), np.int64), sphere=V / np.linalg.norm(V, axis=1, keepdims=True),
+         theta_phi=np.zeros((len(V), 2)))
+(out / "quality.json").write_text(json.dumps([{"part": 0, "name": "component0", "vertices": len(V), "flips": 0}]))
+'''
+FAKE_HIERARCHY = '''
+import json, sys
+from pathlib import Path
+args = dict(a.split("=", 1) for a in sys.argv[1:])
+out = Path(args["out"])
+out.mkdir(parents=True, exist_ok=True)
+(out / "levels.json").write_text(json.dumps({"vertices": [6]}))
+'''
+FAKE_TRAIN = '''
+import json, sys
+from pathlib import Path
+import hydra
+from hydra.core.hydra_config import HydraConfig
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+def main(cfg):
+    out = Path(HydraConfig.get().runtime.output_dir)
+    per_mesh = [0.5, 0.7, 0.6]
+    m = {"l2_mm_mean": 0.6, "l2_mm_median": 0.6, "l2_mm_std": 0.08, "l2_mm_per_mesh": per_mesh,
+         "decoder_params": 1000, "total_params": 2000, "continuous": True, "test_set_inference_s": 0.1,
+         "profile": cfg.profile_name, "data": "procedural", "epochs": cfg.train.epochs}
+    if cfg.task.name == "super_resolution":
+        m["l2_mm_by_points"] = {"500": 0.9, "1000": 0.6, "1500": 0.5}
+    (out / "metrics.json").write_text(json.dumps(m))
+    (out / "checkpoints").mkdir(exist_ok=True)
+    (out / "checkpoints" / "last.pt").write_bytes(b"fake")
+
+if __name__ == "__main__":
+    main()
+'''
+
+
+@pytest.fixture(scope="module")
+def fake_pipeline(tmp_path_factory):
+    """A copy of the real dvc.yaml, params.yaml, conf/, launcher and report with fake entry points
+    and a reduced matrix (1 dataset, 1 method per task): 7 stages."""
+    root = tmp_path_factory.mktemp("pipeline")
+    for rel in ("dvc.yaml", "params.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
+                "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
+                "benchmarks/paper.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py",
+                "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py"):
+        src, dst = REPO / rel, root / rel
+        dst.parent.mkdir(parents=True, exist_ok=True)
+        (shutil.copytree if src.is_dir() else shutil.copy2)(src, dst)
+    matrix = {"matrix": {**MATRIX, "datasets": ["synth_face"], "reconstruction_methods": ["sis"],
+                         "super_resolution_methods": ["sis_local"]}}
+    (root / "benchmarks/stages/matrix.yaml").write_text(yaml.safe_dump(matrix))
+    for rel, text in (("data_pipelines/prepare.py", FAKE_PREPARE), ("data_pipelines/parameterize.py", FAKE_PARAMETERIZE),
+                      ("data_pipelines/hierarchy.py", FAKE_HIERARCHY), ("benchmarks/train.py", FAKE_TRAIN)):
+        (root / rel).write_text(text)
+    spec = yaml.safe_load((root / "dvc.yaml").read_text())
+    for st in spec["stages"].values():  # other code dependencies: empty stand-ins
+        for dep in st.get("do", st)["deps"]:
+            if "${" in dep or dep.startswith(("data/", "runs/")) or (root / dep).exists():
+                continue
+            if Path(dep).suffix:
+                (root / dep).parent.mkdir(parents=True, exist_ok=True)
+                (root / dep).write_text("")
+            else:
+                (root / dep).mkdir(parents=True)
+                (root / dep / "__init__.py").write_text("")
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
+           "DVC_NO_ANALYTICS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
+    git = ["git", "-c", "user.email=test@example.invalid", "-c", "user.name=test"]
+    subprocess.run(git + ["init", "-q"], cwd=root, check=True)
+    subprocess.run(git + ["add", "-A"], cwd=root, check=True)
+    subprocess.run(git + ["commit", "-qm", "fake pipeline"], cwd=root, check=True)
+    first = _dvc("repro", cwd=root, env=env)
+    return root, env, first
+
+
+@pytest.mark.slow
+def test_fake_pipeline_runs_end_to_end(fake_pipeline):
+    root, _, first = fake_pipeline
+    assert "Running stage 'report'" in first.stdout
+    for rel in ("results/tables/table1.csv", "results/tables/super_resolution.md", "results/plots/spherical.png",
+                "results/README.md", "results/runs/reconstruction/synth_face/sis/metrics.json",
+                "results/runs/super_resolution/synth_face/sis_local/metrics.json", "dvc.lock"):
+        assert (root / rel).is_file(), rel
+    metrics = json.loads((root / "results/runs/reconstruction/synth_face/sis/metrics.json").read_text())
+    assert metrics["profile"] == "quick"
+
+
+@pytest.mark.slow
+def test_no_change_repro_is_fast(fake_pipeline):
+    root, env, _ = fake_pipeline
+    t0 = time.perf_counter()
+    res = _dvc("repro", cwd=root, env=env)
+    elapsed = time.perf_counter() - t0
+    assert "Running stage" not in res.stdout, res.stdout
+    assert "up to date" in res.stdout
+    assert elapsed < 15, f"no-change dvc repro took {elapsed:.1f} s"
+
+
+@pytest.mark.slow
+def test_param_change_reruns_train_not_data(fake_pipeline):
+    """A changed key in params.yaml (what `dvc exp run -S train.epochs=3` writes) reruns the
+    train stages, reaches the entry point as an override, and leaves the data stages alone."""
+    root, env, _ = fake_pipeline
+    launch.write_params(root / "params.yaml", ["train.epochs=3"])
+    status = _dvc("status", "--json", cwd=root, env=env).stdout
+    changed = set(json.loads(status))
+    assert {"train_reconstruction@synth_face-sis", "train_super_resolution@synth_face-sis_local"} <= changed
+    assert not any(s.startswith(("prepare", "parameterize", "hierarchy")) for s in changed), changed
+    res = _dvc("repro", "--single-item", "train_reconstruction@synth_face-sis", cwd=root, env=env)
+    assert "train.epochs=3" in res.stdout
+    metrics = json.loads((root / "results/runs/reconstruction/synth_face/sis/metrics.json").read_text())
+    assert metrics["epochs"] == 3
