@@ -95,7 +95,8 @@ def build_model(cfg: DictConfig, data: RunData, build_method=None):
     from hydra.utils import instantiate
 
     ctx = build_context(data, cfg)
-    return instantiate(cfg.method, context=ctx, _recursive_=False), ctx
+    # _partial_: the context (a dataclass of tensors) must not go through OmegaConf
+    return instantiate(cfg.method, _partial_=True, _recursive_=False)(context=ctx), ctx
 
 
 def is_trainable(model: torch.nn.Module) -> bool:
@@ -165,7 +166,9 @@ def dense_error(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, pred_m
     out: dict[str, Any] = {"dense_points": int(len(q["face_ids"])), "dense_meshes": int(len(sel))}
     up_err = M.l2_mm_per_mesh(up, gt)
     mode, dense = "upsampled", up_err
-    if bool(getattr(model, "continuous", False)) and hasattr(model, "decode") and hasattr(model, "encode"):
+    exclude = {str(m) for m in cfg.eval.get("dense_upsample_methods") or ()}
+    if (bool(getattr(model, "continuous", False)) and hasattr(model, "decode") and hasattr(model, "encode")
+            and method_name(cfg) not in exclude):
         dec = _decode_dense(model, bm, data, cfg, X, sel, q, ctx)
         dense, mode = M.l2_mm_per_mesh(dec, gt), "decoded"
         out["dense_upsampled_l2_mm"] = float(up_err.mean())

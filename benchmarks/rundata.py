@@ -55,15 +55,28 @@ def nominal_vertices(cfg: DictConfig) -> int:
     return NOMINAL_VERTICES["face"]
 
 
+def build_commands(cfg: DictConfig) -> dict[str, str]:
+    """The commands that build each input of a run (what DVC runs in the pipeline)."""
+    prep = str(cfg.paths.prepared)
+    labels = f" labels={prep}/labels.npy" if cfg.dataset.get("parts") else ""
+    return {
+        "prepare": f"python -m data_pipelines.prepare dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}",
+        "parameterize": f"python -m data_pipelines.parameterize mesh={prep}/template.ply out={cfg.paths.sphere}{labels}",
+        "hierarchy": f"python -m data_pipelines.hierarchy mesh={prep}/template.ply out={cfg.paths.hierarchy}",
+    }
+
+
 def _build_hint(stage: str, cfg: DictConfig) -> str:
-    ds = f"dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}"
-    return f"build it with `python -m data_pipelines.{stage} {ds}` (or `dvc repro`)"
+    cmds = build_commands(cfg)
+    order = list(cmds)
+    steps = " && ".join(cmds[s] for s in order[order.index(stage):] if s == stage or stage == "prepare")
+    return f"build it with `{steps}` (or `dvc repro`)"
 
 
 def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> Path:
     p = Path(path)
     if not p.is_dir() or not any(p.iterdir()):
-        raise UserError(f"{p}: {what} not found (cfg.paths); {_build_hint(stage, cfg)}")
+        raise UserError(f"{p}: {what} not found (cfg.paths.{ {'prepare': 'prepared', 'parameterize': 'sphere'}.get(stage, stage)}); {_build_hint(stage, cfg)}")
     return p
 
 

@@ -87,10 +87,7 @@ def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
 
 def make_loss(cfg: DictConfig, data: RunData, device: torch.device):
     """loss(pred, target) in model space: L1 + γ·Laplacian (methods.losses)."""
-    try:
-        from methods.losses import make_loss as build
-    except ImportError:  # TEMPORARY until methods/losses.py lands
-        build = _fallback_loss
+    from methods.losses import make_loss as build
 
     return build(
         kind=str(cfg.train.laplacian),
@@ -99,25 +96,6 @@ def make_loss(cfg: DictConfig, data: RunData, device: torch.device):
         n_vertices=data.n_vertices,
         device=device,
     )
-
-
-def _fallback_loss(kind, weight, faces, n_vertices, device):
-    F = torch.as_tensor(np.asarray(faces), dtype=torch.long)
-    e = torch.cat([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
-    e = torch.unique(torch.cat([e, e.flip(1)]), dim=0).to(device)
-    deg = torch.zeros(n_vertices, device=device).index_add_(0, e[:, 0], torch.ones(len(e), device=device)).clamp(min=1)
-
-    def lap(x):
-        s = torch.zeros_like(x).index_add_(1, e[:, 0], x[:, e[:, 1]])
-        return x - s / deg[None, :, None]
-
-    def loss(pred, target):
-        l = (pred - target).abs().mean()
-        if kind != "off" and weight:
-            l = l + weight * (lap(pred) - lap(target)).abs().mean()
-        return l
-
-    return loss
 
 
 def _check_run_dir(out: Path, cfg: DictConfig) -> None:
@@ -264,7 +242,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             bar.set_postfix(loss=f"{total / count:.4f}")
         sched.step()
         model.eval()
-        val_err, _, _ = score(model, bm, Xval, cfg, int(cfg.task.points) if bm.sr else None, ("val",), "val")
+        val_err, _, _ = score(model, bm, Xval, cfg, int(cfg.task.points) if bm.sr else None, (999_983,), "val")
         val = float(val_err.mean())
         dt = time.perf_counter() - t0
         state["train_s"] += dt

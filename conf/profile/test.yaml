@@ -8,7 +8,7 @@ train:
   batch_size: 16
   steps_per_epoch: 2
 params:
-  budget_scale: 0.02
+  budget_scale: 0.05
 eval:
   batch_size: 16
   timing_repeats: 3

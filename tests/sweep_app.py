@@ -1,0 +1,28 @@
+"""Hydra app for the launcher tests: benchmarks.train.train on tiny in-memory data and TinyMethod.
+
+Same config tree (conf/) and the same train() as ``python -m benchmarks.train``; only the data and
+the method are swapped so a sweep runs in seconds without a prepared dataset.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import hydra  # noqa: E402
+from omegaconf import DictConfig  # noqa: E402
+
+from bench_helpers import tiny_data, tiny_method  # noqa: E402
+from benchmarks.train import train  # noqa: E402
+
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+def main(cfg: DictConfig) -> float:
+    sys.path.insert(0, str(Path(__file__).resolve().parent))
+    return train(cfg, data=tiny_data(), build_method=tiny_method)["l2_mm_mean"]
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,108 @@
+"""Evaluation: re-scoring a run dir, super-resolution by input size with shared subsets, dense error."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from bench_helpers import compose_cfg, strip_s, tiny_data, tiny_method
+from benchmarks.evaluate import evaluate
+from benchmarks.train import train
+from data_pipelines.errors import UserError
+
+BASE = ["profile=test"]
+
+
+@pytest.fixture(scope="module")
+def data():
+    return tiny_data()
+
+
+def test_evaluate_rescores_the_best_checkpoint(tmp_path, data):
+    cfg = compose_cfg(BASE, out_dir=tmp_path)
+    m = train(cfg, data=data, build_method=tiny_method)
+    e = evaluate(cfg, data=data, build_method=tiny_method)
+    drop = ("steps_trained", "best_epoch", "val_l2_mm")
+    assert {k: v for k, v in strip_s(e).items()} == {k: v for k, v in strip_s(m).items() if k not in drop}
+    assert json.loads((tmp_path / "metrics.json").read_text())["l2_mm_mean"] == e["l2_mm_mean"]
+    last = evaluate(compose_cfg(BASE + ["eval.checkpoint=last"], out_dir=tmp_path), data=data, build_method=tiny_method)
+    assert last["checkpoint"] == "last"
+
+
+def test_evaluate_without_checkpoint_is_a_clear_error(tmp_path, data):
+    with pytest.raises(UserError, match="no checkpoint to evaluate"):
+        evaluate(compose_cfg(BASE, out_dir=tmp_path), data=data, build_method=tiny_method)
+
+
+def test_evaluate_refuses_checkpoint_of_other_config(tmp_path, data):
+    train(compose_cfg(BASE, out_dir=tmp_path), data=data, build_method=tiny_method)
+    with pytest.raises(UserError, match="different config"):
+        evaluate(compose_cfg(BASE + ["train.laplacian=off"], out_dir=tmp_path), data=data, build_method=tiny_method)
+
+
+class Interp(nn.Module):
+    """BCI in model space (exact BCI with task.normalize=false): v(q) = Σ λ_k v_k."""
+
+    continuous = True
+    trainable = False
+
+    def encode(self, batch):
+        return batch["points_xyz"]
+
+    def decode(self, code, query=None):
+        sr = query["sr"]
+        B = code.shape[0]
+        tri, bary = sr.tri, sr.bary.to(code.dtype)
+        g = torch.gather(code, 1, tri.reshape(B, -1)[..., None].expand(-1, -1, 3)).reshape(*tri.shape, 3)
+        return (g * bary[..., None]).sum(2)
+
+    def forward(self, batch):
+        return self.decode(self.encode(batch), {"sr": batch["sr"]})
+
+
+SR = BASE + ["task=super_resolution", "task.normalize=false"]
+
+
+def test_super_resolution_reports_nominal_point_counts_with_shared_subsets(tmp_path, data):
+    build = lambda cfg, d: Interp()
+    a = train(compose_cfg(SR, out_dir=tmp_path / "a"), data=data, build_method=build)
+    assert set(a["l2_mm_by_points"]) == {"500", "1000", "1500"}
+    assert a["l2_mm_mean"] == pytest.approx(a["l2_mm_by_points"]["1000"])
+    assert a["points"] == {"500": 8, "1000": 17, "1500": 25}   # scaled by V / 5023, V = 84
+    assert all(v > 0 for v in a["l2_mm_by_points"].values())
+    # the same seed gives the same subsets (another method would see the same points)
+    b = train(compose_cfg(SR, out_dir=tmp_path / "b"), data=data, build_method=build)
+    assert strip_s(a) == strip_s(b)
+    c = train(compose_cfg(SR + ["seed=9"], out_dir=tmp_path / "c"), data=data, build_method=build)
+    assert c["l2_mm_by_points"] != a["l2_mm_by_points"]
+    # dense decoding through located dense queries
+    assert a["dense_mode"] == "decoded" and np.isfinite(a["dense_l2_mm"])
+
+
+def test_super_resolution_noise_and_per_mesh_subsets_change_the_input(tmp_path, data):
+    build = lambda cfg, d: Interp()
+    base = train(compose_cfg(SR, out_dir=tmp_path / "a"), data=data, build_method=build)
+    noisy = train(compose_cfg(SR + ["task.noise=1.0"], out_dir=tmp_path / "b"), data=data, build_method=build)
+    per_mesh = train(compose_cfg(SR + ["task.subset=per_mesh"], out_dir=tmp_path / "c"), data=data, build_method=build)
+    assert noisy["l2_mm_mean"] != base["l2_mm_mean"]
+    assert per_mesh["l2_mm_per_mesh"] != base["l2_mm_per_mesh"]
+
+
+def test_trained_super_resolution_method(tmp_path, data):
+    """A trainable SR method goes through the loop (sampled subsets during training)."""
+
+    class Learned(Interp):
+        trainable = True
+
+        def __init__(self):
+            super().__init__()
+            self.scale = nn.Parameter(torch.ones(1))
+
+        def forward(self, batch):
+            return super().forward(batch) * self.scale
+
+    m = train(compose_cfg(SR, out_dir=tmp_path), data=data, build_method=lambda cfg, d: Learned())
+    assert m["epochs_trained"] == 2 and m["total_params"] == 1

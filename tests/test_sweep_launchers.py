@@ -1,0 +1,55 @@
+"""Sweeps through Hydra launchers (subprocesses: the launchers are the point)."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+APP = REPO / "tests" / "sweep_app.py"
+
+
+def _run(args, cwd, timeout=120):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")]), "HYDRA_FULL_ERROR": "1"}
+    p = subprocess.run([sys.executable, *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+    assert p.returncode == 0, p.stdout[-3000:] + p.stderr[-3000:]
+    return p
+
+
+def test_sweep_config_composes_with_the_real_entry_point(tmp_path):
+    p = _run(["-m", "benchmarks.train", "+experiment=sweep_sis_lr_latent", "hydra/launcher=joblib",
+              "--cfg", "hydra"], cwd=REPO)
+    assert "runs/sweeps/sweep_sis_lr_latent" in p.stdout
+    assert "train.lr: 1e-3,3e-4" in p.stdout and "method.latent: 32,64" in p.stdout
+    assert "JoblibLauncher" in p.stdout and "n_jobs: 2" in p.stdout
+
+
+def test_two_job_sweep_with_joblib(tmp_path):
+    sweep = tmp_path / "sweep"
+    _run([str(APP), "-m", "+experiment=sweep_sis_lr_latent", "profile=test", "method.latent=8",
+          "hydra/launcher=joblib", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+    jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
+    assert [j.name for j in jobs] == ["0", "1"]
+    lrs = set()
+    for j in jobs:
+        m = json.loads((j / "metrics.json").read_text())
+        assert m["profile"] == "test" and (j / "checkpoints" / "last.pt").is_file()
+        assert (j / ".hydra" / "config.yaml").is_file()
+        run = json.loads((j / "run.json").read_text())
+        lrs.add(run["config"]["train"]["lr"])
+    assert lrs == {1e-3, 3e-4}
+    assert (sweep / "multirun.yaml").is_file()
+
+
+def test_one_job_through_submitit_local(tmp_path):
+    pytest.importorskip("submitit")
+    sweep = tmp_path / "sweep"
+    _run([str(APP), "-m", "profile=test", "train.epochs=1", "hydra/launcher=submitit_local",
+          "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+    m = json.loads((sweep / "0" / "metrics.json").read_text())
+    assert m["epochs_trained"] == 1
+    assert any((sweep / ".submitit").iterdir())

@@ -1,0 +1,136 @@
+"""Training loop: determinism, exact resume, config guards, NaN handling, multi-seed (in-process)."""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+from torch import nn
+
+from bench_helpers import TinyMethod, compose_cfg, strip_s, tiny_data, tiny_method
+from benchmarks.train import TrainingDiverged, param_groups, train
+from data_pipelines.errors import UserError
+
+BASE = ["profile=test", "train.epochs=3", "train.steps_per_epoch=null"]
+
+
+@pytest.fixture(scope="module")
+def data():
+    return tiny_data()
+
+
+def run(tmp, data, extra=(), **kw):
+    return train(compose_cfg(BASE + list(extra), out_dir=tmp), data=data, build_method=kw.get("build", tiny_method))
+
+
+def test_run_folder_and_metrics_schema(tmp_path, data):
+    m = run(tmp_path, data)
+    for f in ("metrics.json", "timing.json", "run.json", "train.log", "checkpoints/last.pt", "checkpoints/best.pt"):
+        assert (tmp_path / f).is_file(), f
+    on_disk = json.loads((tmp_path / "metrics.json").read_text())
+    assert on_disk == json.loads(json.dumps(m))
+    for k in ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "decoder_params", "total_params", "continuous",
+              "test_set_inference_s", "train_s", "dense_l2_mm"):
+        assert k in m, k
+    assert len(m["l2_mm_per_mesh"]) == len(data.splits["test"])
+    assert m["profile"] == "test" and m["data"] == "procedural" and m["epochs_trained"] == 3
+    assert m["decoder_params"] == TinyMethod(data).decoder_parameters()
+    assert m["dense_mode"] == "decoded"
+    # nothing machine- or path-dependent outside *_s keys
+    blob = json.dumps(strip_s(m))
+    assert str(tmp_path) not in blob and "cpu" not in blob
+    timing = json.loads((tmp_path / "timing.json").read_text())
+    assert {"device", "threads", "torch"} <= set(timing["inference"])
+
+
+def test_same_config_and_seed_gives_identical_metrics(tmp_path, data):
+    a = run(tmp_path / "a", data)
+    b = run(tmp_path / "b", data)
+    assert strip_s(a) == strip_s(b)
+    c = run(tmp_path / "c", data, ["seed=3"])
+    assert c["l2_mm_mean"] != a["l2_mm_mean"]
+
+
+def test_resume_after_interruption_matches_uninterrupted_run(tmp_path, data):
+    full = run(tmp_path / "full", data)
+    part = tmp_path / "part"
+    stopped = run(part, data, ["train.stop_after_epoch=1"])
+    assert stopped == {"stopped_after_epoch": 1}
+    assert not (part / "metrics.json").exists()
+    assert torch.load(part / "checkpoints/last.pt", weights_only=False)["epoch"] == 1
+    resumed = run(part, data)          # same dir, same config: continues from last.pt
+    assert resumed["epochs_trained"] == 3
+    assert strip_s(resumed) == strip_s(full)
+    assert "resuming from" in (part / "train.log").read_text()
+
+
+def test_checkpoint_of_another_config_is_refused(tmp_path, data):
+    run(tmp_path, data, ["train.stop_after_epoch=1"])
+    with pytest.raises(UserError, match="different config.*train.lr"):
+        run(tmp_path, data, ["train.lr=0.01"])
+    # nothing was overwritten
+    assert torch.load(tmp_path / "checkpoints/last.pt", weights_only=False)["epoch"] == 1
+
+
+def test_finished_run_of_another_config_is_refused(tmp_path, data):
+    run(tmp_path, data)
+    (tmp_path / "checkpoints" / "last.pt").unlink()   # even without the checkpoint
+    with pytest.raises(UserError, match="finished run of a different config.*seed"):
+        run(tmp_path, data, ["seed=5"])
+
+
+def test_fewer_epochs_than_checkpoint_is_refused(tmp_path, data):
+    run(tmp_path, data)
+    with pytest.raises(UserError, match="more than train.epochs"):
+        run(tmp_path, data, ["train.epochs=2"])
+
+
+class NanMethod(TinyMethod):
+    def forward(self, batch):
+        return super().forward(batch) * float("nan")
+
+
+def test_nan_loss_stops_with_a_clear_message_and_no_best(tmp_path, data):
+    with pytest.raises(TrainingDiverged, match="loss is nan at epoch 1"):
+        run(tmp_path, data, build=lambda cfg, d: NanMethod(d))
+    assert not (tmp_path / "checkpoints" / "best.pt").exists()
+    assert not (tmp_path / "metrics.json").exists()
+
+
+class Untrained(nn.Module):
+    """BCI-like: no parameters, nothing to train."""
+
+    continuous = False
+
+    def forward(self, batch):
+        return batch["x"]
+
+
+def test_method_without_parameters_is_only_evaluated(tmp_path, data):
+    m = run(tmp_path, data, build=lambda cfg, d: Untrained())
+    assert m["epochs_trained"] == 0 and m["train_s"] == 0.0
+    assert m["l2_mm_mean"] == pytest.approx(0.0, abs=1e-6)
+    assert m["decoder_params"] == 0 and m["dense_mode"] == "upsampled"
+    assert not (tmp_path / "checkpoints").exists()
+
+
+def test_weight_decay_groups_exclude_named_parameters(data):
+    groups = param_groups(TinyMethod(data), 5e-5)
+    assert groups[0]["weight_decay"] == 5e-5 and groups[1]["weight_decay"] == 0.0
+    assert len(groups[1]["params"]) == 1 and groups[1]["params"][0].shape == (data.n_vertices, 1)
+
+
+def test_multi_seed_reports_mean_and_ci(tmp_path, data):
+    m = run(tmp_path, data, ["seeds=[2,3]", "train.epochs=1"])
+    assert m["seeds"] == [2, 3]
+    a = json.loads((tmp_path / "seed2" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "seed3" / "metrics.json").read_text())
+    assert m["l2_mm_mean"] == pytest.approx((a["l2_mm_mean"] + b["l2_mm_mean"]) / 2)
+    assert m["l2_mm_mean_ci95"] > 0 and "test_set_inference_ci95_s" in m
+    assert json.loads((tmp_path / "metrics.json").read_text())["seeds"] == [2, 3]
+
+
+def test_missing_prepared_data_names_the_build_command(tmp_path):
+    cfg = compose_cfg(["profile=test", f"paths.data={tmp_path}/nowhere"], out_dir=tmp_path / "run")
+    with pytest.raises(UserError, match=r"python -m data_pipelines.prepare dataset=synth_face dataset.size=tiny"):
+        train(cfg, build_method=tiny_method)
