@@ -103,11 +103,14 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
                         linestyle="none", label=label)
         if not numeric:
             ax.set_xticks(range(len(cats)), cats, rotation=30, ha="right")
+        elif ok[x].nunique() <= 10:
+            ax.set_xticks(sorted(pd.to_numeric(ok[x]).unique()))
         ax.set_xlabel(x)
         if others:
             ax.legend(fontsize=8)
     ax.set_ylabel(ylabel)
-    ax.set_title(f"sweep {name}: {ylabel} per job")
+    n_missing = int((df["status"] != "ok").sum()) if "status" in df else 0
+    ax.set_title(f"sweep {name}: {ylabel} per job" + (f"\n({n_missing} of {len(df)} jobs missing metrics.json)" if n_missing else ""))
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, stem)

@@ -19,7 +19,7 @@ from typing import Any, Sequence
 import numpy as np
 import yaml
 
-from benchmarks import paper, plots, tables
+from benchmarks import plots, tables
 from benchmarks.tables import Run
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import atomic_path
@@ -72,7 +72,13 @@ def collect_runs(runs_root: Path, task: str, datasets: Sequence[str], methods: S
             d = run_dir(runs_root, task, ds, method)
             path = d / "metrics.json"
             if path.is_file():
-                runs.append(Run(task, ds, method, str(d), load_metrics(path, task)))
+                timing = None
+                if (d / "timing.json").is_file():
+                    try:
+                        timing = json.loads((d / "timing.json").read_text())
+                    except json.JSONDecodeError:
+                        print(f"warning: {d / 'timing.json'}: not valid JSON; device column left empty")
+                runs.append(Run(task, ds, method, str(d), load_metrics(path, task), timing))
             else:
                 missing.append(str(d))
                 runs.append(Run(task, ds, method, str(d), None))
@@ -164,6 +170,7 @@ def report_sweeps(sweeps_root: Path, out_root: Path) -> list[Path]:
         raise UserError(f"{sweeps_root}: no sweep folders (folders of job folders with metrics.json) found")
     for sweep in sweeps:
         name = sweep_name(Path(sweeps_root), sweep)
+        name = name[len("sweep_"):] if name.startswith("sweep_") else name
         df, swept = tables.sweep_frame(sweep)
         df["sweep"] = name
         written.append(tables.write_csv(df, out_root / "tables" / f"sweep_{name}.csv"))

@@ -62,15 +62,17 @@ def profile_name(metrics: Mapping[str, Any]) -> str:
     return str(prof) if prof not in (None, "") else ""
 
 
-def device_name(metrics: Mapping[str, Any]) -> str:
-    """Where the timing was measured, if the run recorded it (``device`` or ``timing.device``)."""
-    for holder in (metrics, metrics.get("timing") if isinstance(metrics.get("timing"), Mapping) else {}):
-        dev = holder.get("device")
-        if isinstance(dev, Mapping):
-            dev = dev.get("name") or dev.get("type")
-        if dev:
-            return str(dev)
-    return ""
+def device_name(metrics: Mapping[str, Any], timing: Mapping[str, Any] | None = None) -> str:
+    """Where the timing was measured: the run's timing.json ``environment`` (CUDA device name, or
+    ``cpu (<n> threads)``), else a ``device`` field in metrics.json, else ''."""
+    env = (timing or {}).get("environment") or {}
+    if env.get("cuda_device"):
+        return str(env["cuda_device"])
+    if env.get("device"):
+        threads = env.get("threads")
+        return f"{env['device']} ({threads} threads)" if threads else str(env["device"])
+    dev = metrics.get("device")
+    return str(dev) if dev else ""
 
 
 def sr_point_value(metrics: Mapping[str, Any], points: str) -> tuple[float, float]:
@@ -100,6 +102,7 @@ class Run:
     method: str
     run_dir: str
     metrics: Mapping[str, Any] | None
+    timing: Mapping[str, Any] | None = None
 
 
 def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
@@ -124,12 +127,12 @@ def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
             "l2_mm_std": _num(m.get("l2_mm_std")),
             "dense_l2_mm": _num(m.get("dense_l2_mm")),
             "total_params": _num(m.get("total_params")),
-            "n_test": len(per_mesh) if per_mesh is not None else math.nan,
+            "n_test": m.get("n_test", len(per_mesh) if per_mesh is not None else math.nan),
             "paper_dataset": ref.dataset if ref else paper.PAPER_DATASET.get(run.dataset, ""),
             "paper_continuous": ref.continuous if ref else None,
             "paper_hardware": paper.HARDWARE if ref else "",
             "profile": profile_name(m),
-            "device": device_name(m),
+            "device": device_name(m, run.timing),
             "status": "ok" if run.metrics is not None else MISSING,
             "run_dir": run.run_dir,
         })
