@@ -212,6 +212,19 @@ def test_sequences_smooth(name):
         assert step < 0.4 * rng, (ds.sequence_names[s], step, rng)
 
 
+@pytest.mark.parametrize("size", ["tiny", "small"])
+def test_face_frames_fold_free(size):
+    """At every sequence peak no face of the head turns over (jaw / fields are gentle enough)."""
+    ds = generate("synth_face", size, 0)
+    V, F = ds.template_V, ds.F
+    n0 = igl.per_face_normals(V, F, np.array([0.0, 0.0, 1.0]))
+    peaks = [int(np.flatnonzero(ds.frame_sequence == s)[(ds.frame_sequence == s).sum() // 2]) for s in range(len(ds.sequence_names))]
+    X = ds.frames(peaks).astype(np.float64)
+    for k, x in enumerate(X):
+        n = igl.per_face_normals(x, F, np.array([0.0, 0.0, 1.0]))
+        assert (n * n0).sum(1).min() > 0.0, ds.sequence_names[k]
+
+
 def test_face_identity_and_expression_magnitudes(face_tiny):
     ds = face_tiny
     V = ds.template_V

@@ -157,7 +157,7 @@ def skin_weights(p):
         D[:, bone] = np.minimum(D[:, bone], _sdf_prim(p, kind, prm))
     logits = -D / TAU
     logits -= logits.max(axis=1, keepdims=True)
-    W = np.exp(logits)
+    W = np.exp(np.maximum(logits, -60.0))  # clamp (continuous): no subnormals, which make BLAS crawl
     return W / W.sum(axis=1, keepdims=True)
 
 
@@ -538,7 +538,7 @@ class BodyModel:
         A, tr = self.bone_transforms(i)
         W, P = q["W"], q["P"]
         M = np.concatenate([A.reshape(len(A), 9), tr], axis=1)  # (J, 12)
-        WM = W @ M  # (n, 12)
+        WM = np.einsum("nj,jk->nk", W, M)  # (n, 12); einsum, not BLAS: small GEMMs thrash threads
         return np.einsum("nij,nj->ni", WM[:, :9].reshape(-1, 3, 3), P) + WM[:, 9:]
 
 

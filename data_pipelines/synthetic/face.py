@@ -53,6 +53,7 @@ MOUTH_DIR = np.array([0.0, -0.42, 0.907]) / np.linalg.norm([0.0, -0.42, 0.907])
 MOUTH_A, MOUTH_B = 0.30, 0.045  # gnomonic half-width / half-height of the slit on the parameter sphere
 FRONT_DIR = np.array([0.0, -0.1, 1.0]) / np.linalg.norm([0.0, -0.1, 1.0])
 DENSITY_DILATION = 1.55  # Möbius dilation towards the face: density ratio front/back ≈ λ⁴
+CHIN_FADE_DIR = np.array([0.0, -1.0, -1.0]) / np.sqrt(2.0)
 EYE_RADIUS = 0.0125  # human eyeball ≈ 24 mm diameter
 EYE_DIRS = [np.array([s * 0.30, 0.18, 0.935]) for s in (1.0, -1.0)]  # left (+x), right
 
@@ -299,11 +300,13 @@ def _expression_defs(lm):
         "lips_back": ([(L, 0.016, [0.006, 0.0, -0.008]), (R, 0.016, [-0.006, 0.0, -0.008]), (lm["mouth"], 0.014, [0.0, 0.0, -0.005])], 0.0, 0.0),
         "lips_up": ([(lm["mouth"] + up, 0.014, [0.0, 0.008, 0.003]), (lm["nose"], 0.015, [0.0, 0.003, 0.0])], 0.02, 0.0),
         "mouth_down": ([(L, 0.015, [0.0, -0.010, 0.0]), (R, 0.015, [0.0, -0.010, 0.0]), (lm["chin"], 0.02, [0.0, 0.004, 0.002])], 0.0, -0.1),
-        "mouth_extreme": ([(L, 0.015, [0.006, 0.0, 0.0]), (R, 0.015, [-0.006, 0.0, 0.0]), (lm["mouth"], 0.015, [0.0, 0.0, 0.004])], 0.45, 0.1),
+        "mouth_extreme": ([(L, 0.015, [0.006, 0.0, 0.0]), (R, 0.015, [-0.006, 0.0, 0.0]), (lm["mouth"], 0.015, [0.0, 0.0, 0.004])], 0.30, 0.1),
         "mouth_middle": ([(lm["mouth"], 0.015, [0.0, 0.0, 0.008]), (L, 0.015, [-0.006, 0, 0]), (R, 0.015, [0.006, 0, 0])], 0.15, 0.0),
         "mouth_up": ([(L, 0.015, [0.0, 0.008, 0.0]), (R, 0.015, [0.0, 0.008, 0.0]), (lm["mouth"] + up, 0.014, [0.0, 0.004, 0.0])], 0.0, 0.0),
     }
-    return [d[k] for k in EXPRESSIONS]
+    # jaw angles × 0.64: larger openings fold the skin under the chin (no flipped face at any
+    # sequence peak: tiny/small seeds 0-1, full seeds 0-7)
+    return [(d[k][0], 0.64 * d[k][1], d[k][2]) for k in EXPRESSIONS]
 
 
 def _identity_field_params(rng, n_terms=10):
@@ -315,7 +318,7 @@ def _identity_field_params(rng, n_terms=10):
 
 
 def _fourier(P, omega, amp, phase):
-    return np.sin(P @ omega.T + phase) @ amp
+    return np.einsum("nk,kd->nd", np.sin(np.einsum("nd,kd->nk", P, omega) + phase), amp)
 
 
 class FaceModel:
@@ -345,10 +348,12 @@ class FaceModel:
         ym = lm["mouth"][1]
         half = 0.5 * lm["mouth_width"]
         ax = np.sqrt(P[:, 0] ** 2 + 1e-8)
-        width = 0.006 + 0.035 * smoothstep((ax - 0.85 * half) / 0.025)
+        width = 0.006 + 0.035 * smoothstep((ax - 0.8 * half) / 0.04)
         w = smoothstep((ym + 0.0005 - P[:, 1]) / width)
-        w = w * smoothstep((P[:, 2] - lm["jaw_pivot"][2] - 0.01) / 0.05)
-        w = w * (1.0 - smoothstep((lm["chin"][1] - 0.015 - P[:, 1]) / 0.05))
+        w = w * smoothstep((P[:, 2] - lm["jaw_pivot"][2]) / 0.08)
+        # fade out below/behind the chin along the down-back diagonal (a fade in y alone folds the
+        # nearly horizontal skin under the chin when the jaw opens)
+        w = w * (1.0 - smoothstep(((P - lm["chin"]) @ CHIN_FADE_DIR - 0.02) / 0.09))
         return w
 
     def prepare_points(self, P, face_ids, comp=None):
@@ -379,7 +384,10 @@ class FaceModel:
         e, k = int(self.seq_expr[s]), int(self.seq_id[s])
         P, head = q["P"], q["head"]
         lm = self.lm
-        X = P + self.identity_offset(P, k)
+        cache = q.setdefault("identity", {})  # identity offsets are per-point constants: cache them
+        if k not in cache:
+            cache[k] = self.identity_offset(P, k)
+        X = P + cache[k]
         X = X + intensity * q["expr"][e]
         jaw = self.expr[e][1] * intensity
         if jaw:

@@ -134,7 +134,7 @@ def preview_body(size="small", seed=0, out="results/plots"):
             seq = names.index(w)
             ids = np.flatnonzero(ds.frame_sequence == seq)
             picks.append((int(ids[int(len(ids) * 0.4)]), w))
-    return render_dataset(ds, Path(out) / "dataset_synth_body.png", picks, view=(8.0, -75.0),
+    return render_dataset(ds, Path(out) / "dataset_synth_body.png", picks, view=(8.0, -58.0),
                           title_extra=f", {len(ds.part_names)} parts")
 
 
