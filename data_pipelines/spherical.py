@@ -98,7 +98,8 @@ def _solve_spd_block(K: sp.spmatrix, fixed: np.ndarray, values: np.ndarray) -> n
     K = K.tocsr()
     Kff = K[free][:, free].tocsc()
     rhs = -(K[free][:, fixed] @ values)
-    lu = spla.splu(Kff, permc_spec="COLAMD", options={"SymmetricMode": True})
+    # SPD: no pivoting needed; minimum degree on A+Aᵀ gives ~40 % less fill than COLAMD here
+    lu = spla.splu(Kff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
     x = np.empty((n, values.shape[1]))
     x[fixed] = values
     x[free] = lu.solve(np.ascontiguousarray(rhs))
@@ -229,7 +230,7 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
 # ----------------------------------------------------------------------------------------------
 # conformalized mean curvature flow
 
-def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1, tol: float = 1e-5) -> np.ndarray:
+def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1, tol: float = 1e-4) -> np.ndarray:
     """Conformalized MCF (Kazhdan et al. 2012) then radial projection; returns (n,3) unit vectors.
 
     Stiffness frozen at the (centred, unit-area) input; lumped (barycentric) mass updated each step;
@@ -244,7 +245,8 @@ def cmcf_map(V: np.ndarray, F: np.ndarray, steps: int = 100, delta: float = 0.1,
         A = _face_areas(X, F)
         m = np.bincount(F.ravel(), weights=np.repeat(A / 3.0, 3), minlength=n)
         lhs = (sp.diags(m) + delta * L0).tocsc()
-        Y = spla.splu(lhs, options={"SymmetricMode": True}).solve(m[:, None] * X)
+        Y = spla.splu(lhs, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0,
+                      options={"SymmetricMode": True}).solve(m[:, None] * X)
         A = _face_areas(Y, F)
         ctr = (A[:, None] * Y[F].mean(1)).sum(0) / A.sum()
         Y = (Y - ctr) / np.sqrt(A.sum())
@@ -420,7 +422,7 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
             if good(r):
                 break
     if method == "cmcf" or not any(good(r) for r in results) or (method == "auto" and len(V) <= compare_below):
-        for tol in (1e-5, 0.0):   # early-stopped flow first, the full 100 steps if that is not valid
+        for tol in (1e-4, 0.0):   # early-stopped flow first, the full 100 steps if that is not valid
             with np.errstate(all="ignore"):
                 r = finish(cmcf_map(V, F, tol=tol), "cmcf")
             attempts.append({"method": "cmcf", "tol": tol, "valid": r[3], "centred": r[4]})
@@ -435,3 +437,77 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
     name, S, info, _, _ = min(results, key=rank)
     info = dict(info, attempts=attempts)
     return SphereMap(sphere=S, method=name, seconds=time.perf_counter() - t0, info=info)
+
+
+# ----------------------------------------------------------------------------------------------
+# synthetic test mesh and timing benchmark
+
+def capsule_mesh(length_over_circumference: float, n_around: int = 32) -> tuple[np.ndarray, np.ndarray]:
+    """Closed, outward-oriented capsule of radius 1 with nearly isotropic triangles (tests, benchmark).
+
+    Total length = ``length_over_circumference`` · 2π; rings of ``n_around`` vertices spaced by the
+    edge length around, alternately offset by half a step, one vertex at each pole.
+    """
+    c = 2 * np.pi
+    total = length_over_circumference * c
+    cyl = max(total - 2.0, 0.0)
+    h = c / n_around
+    prof = np.pi + cyl
+    ns = max(int(round(prof / h)), 4)
+    s = np.linspace(0.0, prof, ns + 1)[1:-1]
+    a = np.clip(s, 0, np.pi / 2)
+    t = np.clip(s - np.pi / 2 - cyl, 0, np.pi / 2)
+    z = np.where(s < np.pi / 2, -cyl / 2 - np.cos(a), np.where(s < np.pi / 2 + cyl, -cyl / 2 + (s - np.pi / 2), cyl / 2 + np.sin(t)))
+    r = np.where(s < np.pi / 2, np.sin(a), np.where(s < np.pi / 2 + cyl, 1.0, np.cos(t)))
+    nr = len(s)
+    k = np.arange(nr)[:, None]
+    ang = (np.arange(n_around)[None, :] + 0.5 * (k % 2)) * 2 * np.pi / n_around
+    ring = np.stack([r[:, None] * np.cos(ang), r[:, None] * np.sin(ang), np.broadcast_to(z[:, None], ang.shape)], -1)
+    V = np.vstack([[0.0, 0.0, -cyl / 2 - 1.0], ring.reshape(-1, 3), [0.0, 0.0, cyl / 2 + 1.0]])
+    idx = 1 + np.arange(nr * n_around).reshape(nr, n_around)
+    i = np.arange(n_around)
+    j = (i + 1) % n_around
+    faces = [np.stack([np.zeros(n_around, np.int64), idx[0, j], idx[0, i]], 1)]
+    for q in range(nr - 1):
+        A, B = idx[q], idx[q + 1]
+        if (q + 1) % 2:   # upper ring offset by +half a step
+            faces += [np.stack([A[i], A[j], B[i]], 1), np.stack([B[i], A[j], B[j]], 1)]
+        else:
+            faces += [np.stack([A[i], A[j], B[j]], 1), np.stack([A[i], B[j], B[i]], 1)]
+    top = len(V) - 1
+    faces.append(np.stack([np.full(n_around, top), idx[-1, i], idx[-1, j]], 1))
+    return V, np.vstack(faces).astype(np.int64)
+
+
+def _benchmark() -> None:
+    """Print spherical_map wall times at ~1k/5k/20k/50k vertices (python -m data_pipelines.spherical)."""
+    import os
+    import sys
+    from pathlib import Path
+
+    cases = []
+    for m in (38, 86, 171, 271):
+        V, F = capsule_mesh(0.5, m)
+        bump = 1 + 0.1 * np.sin(2 * V[:, [0]]) * np.cos(3 * V[:, [1]] + V[:, [2]])   # smooth, asymmetric
+        cases.append((f"bumpy capsule L/c 0.5, n_around {m}", V * bump, F))
+    david = Path(__file__).resolve().parents[1].parent / "shared" / "fixtures" / "david.ply"
+    if david.is_file():
+        from data_pipelines.mesh_io import read_mesh
+        V, F = read_mesh(david)
+        cases.append(("david", V, F))
+        Vu, Fu = igl.upsample(V, F)
+        cases.append(("david upsampled x4", Vu, np.asarray(Fu, dtype=np.int64)))
+    print(f"threads: {os.cpu_count()} cpus; numpy {np.__version__}; python {sys.version.split()[0]}")
+    for name, V, F in cases:
+        spherical_map(V, F)  # warm-up
+        times = []
+        for _ in range(3):
+            m = spherical_map(V, F)
+            times.append(m.seconds)
+        q = map_quality(V, F, m.sphere)
+        print(f"{name:40s} {len(V):7d} v  {m.method:12s} best {min(times):.3f} s  flips {q['flips']}  "
+              f"angle error mean {q['angle_error_mean']:.3f} deg")
+
+
+if __name__ == "__main__":
+    _benchmark()
