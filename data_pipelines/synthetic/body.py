@@ -25,6 +25,7 @@ import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
+from data_pipelines.mesh_io import sha256_arrays
 from data_pipelines.synthetic import (
     GENERATOR_VERSION,
     SyntheticDataset,
@@ -406,8 +407,8 @@ def motion_pose(name, t, cycles, amp):
         arm(shL, elL, 1, fwd=0.9 * a * C1)
         arm(shR, elR, -1, fwd=0.9 * a * C1)
     elif name == "punching":
-        arm(shL, elL, 1, fwd=a * (0.4 + 0.9 * C1), up=-0.4 * a * C1, elbow=a * 1.6 * (1 - C1))
-        arm(shR, elR, -1, fwd=a * (0.4 + 0.9 * C2), up=-0.4 * a * C2, elbow=a * 1.6 * (1 - C2))
+        arm(shL, elL, 1, fwd=a * (0.4 + 0.9 * C1), up=-0.15 * a * C1, elbow=a * 1.1 * (1 - C1))
+        arm(shR, elR, -1, fwd=a * (0.4 + 0.9 * C2), up=-0.15 * a * C2, elbow=a * 1.1 * (1 - C2))
         r[2] += 0.3 * a * (C2 - C1) * EY
     elif name == "running_on_spot":
         leg(hpL, knL, anL, 1, flex=1.0 * a * C1, knee=1.6 * a * C1)
@@ -573,6 +574,7 @@ def make_body(size: str, seed: int, parts: int = 6) -> SyntheticDataset:
         "frames": int(seq_len.sum()), "frames_per_sequence": [int(lo), int(hi)],
         "template_vertices": int(len(V)), "template_faces": int(len(F)),
         "part_vertices": [int((lab == j).sum()) for j in range(len(part_names))],
+        "template_sha256": sha256_arrays(V, F, lab),  # detects a template that regenerates differently
     }
     return SyntheticDataset(
         name="synth_body", template_V=V, F=F, labels=np.asarray(lab), part_names=list(part_names),

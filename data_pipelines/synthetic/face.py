@@ -23,6 +23,7 @@ import functools
 import numpy as np
 from scipy.spatial import ConvexHull, Delaunay
 
+from data_pipelines.mesh_io import sha256_arrays
 from data_pipelines.synthetic import (
     GENERATOR_VERSION,
     SyntheticDataset,
@@ -433,6 +434,7 @@ def make_face(size: str, seed: int) -> SyntheticDataset:
         "frames": int(seq_len.sum()), "frames_per_sequence": [int(lo), int(hi)],
         "template_vertices": int(len(V)), "template_faces": int(len(F)),
         "component_vertices": [int((comp == j).sum()) for j in range(3)],
+        "template_sha256": sha256_arrays(V, F),  # detects a template that regenerates differently
     }
     return SyntheticDataset(
         name="synth_face", template_V=V, F=F, labels=None,

@@ -103,6 +103,7 @@ def render_dataset(ds, path, frame_picks, view, title_extra=""):
     path = Path(path)
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format="png")
+        tmp.chmod(0o644)  # mkstemp creates 0600
     plt.close(fig)
     return path
 
