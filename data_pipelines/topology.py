@@ -79,8 +79,10 @@ def _degenerate_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 def _edges(F: np.ndarray):
     """Directed half-edges (3m,2), their undirected edge id (3m,), the unique undirected edges."""
     he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])  # half-edge of corner k: F[k]→F[k+1]
-    und = np.sort(he, axis=1)
-    uniq, inv, counts = np.unique(und, axis=0, return_inverse=True, return_counts=True)
+    n = int(F.max()) + 1 if len(F) else 1
+    ukey = np.minimum(he[:, 0], he[:, 1]) * n + np.maximum(he[:, 0], he[:, 1])   # int64 keys: fast unique
+    keys, inv, counts = np.unique(ukey, return_inverse=True, return_counts=True)
+    uniq = np.stack([keys // n, keys % n], 1)
     return he, inv.ravel(), uniq, counts
 
 
@@ -172,8 +174,9 @@ def check_part_topology(F: np.ndarray, n_vertices: int, where: str) -> tuple[int
     G = sp.coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(3 * m, 3 * m))
     _, lab = connected_components(G, directed=False)
     corner_vertex = F.T.ravel()                   # corner index k*m+f → F[f,k]
-    pairs = np.unique(np.stack([corner_vertex, lab], 1), axis=0)
-    fans = np.bincount(pairs[:, 0], minlength=n_vertices)
+    nl = int(lab.max()) + 1
+    pairs = np.unique(corner_vertex * nl + lab)
+    fans = np.bincount(pairs // nl, minlength=n_vertices)
     if (fans > 1).any():
         raise UserError(f"{where}: non-manifold vertices (faces around them form more than one fan) at vertices {_ids(np.flatnonzero(fans > 1))}")
     chi = n_vertices - len(uniq) + m
@@ -223,7 +226,8 @@ def split_parts(V, F, labels=None, names: Sequence[str] | Mapping[int, str] | No
         rank[np.argsort(vmin, kind="stable")] = np.arange(ncomp)
         face_part = rank[flab]
         # a vertex in two components is a non-manifold (touching) vertex
-        vp = np.unique(np.stack([F.ravel(), np.repeat(face_part, 3)], 1), axis=0)
+        vp = np.unique(F.ravel() * ncomp + np.repeat(face_part, 3))
+        vp = np.stack([vp // ncomp, vp % ncomp], 1)
         cnt = np.bincount(vp[:, 0], minlength=nv)
         if (cnt > 1).any():
             raise UserError(f"{where}: non-manifold vertices shared by separate components {_ids(np.flatnonzero(cnt > 1))}")
