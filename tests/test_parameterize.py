@@ -1,0 +1,137 @@
+"""Entry point and API of data_pipelines.parameterize (SPEC §3.1–3.3)."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+
+from data_pipelines.errors import UserError
+from data_pipelines.mesh_io import write_ply
+from data_pipelines.parameterize import load_labels, load_sphere, parameterize, run, save_parameterization
+from data_pipelines.spherical import _corner_angles, capsule_mesh, face_dets
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def two_parts():
+    """A blob (closed) and, after it, a capsule cut open at one end (one boundary loop)."""
+    m = trimesh.creation.icosphere(2)
+    Va, Fa = np.asarray(m.vertices) * [1.0, 0.9, 1.2], np.asarray(m.faces, dtype=np.int64)
+    Vb, Fb = capsule_mesh(1.0, 16)
+    keep = Vb[Fb].mean(1)[:, 2] < 2.5
+    Fb = Fb[keep]
+    used = np.unique(Fb)
+    remap = np.full(len(Vb), -1)
+    remap[used] = np.arange(len(used))
+    Vb, Fb = Vb[used] + [4.0, 0, 0], remap[Fb]
+    return np.vstack([Va, Vb]), np.vstack([Fa, Fb + len(Va)])
+
+
+def body():
+    """A closed tube labelled into 3 parts along its axis (limb/hip-like cuts open 1, 2, 1 loops)."""
+    V, F = capsule_mesh(1.5, 20)
+    lab = np.digitize(V[:, 2], [-1.5, 1.5]).astype(np.int64) * 10
+    return V, F, lab
+
+
+def recompute(V, F, sphere_arrays, quality):
+    """What an external check does: flips and angle errors from sphere.npz + the input mesh."""
+    S = sphere_arrays["sphere"]
+    for q in quality:
+        sel = np.all(sphere_arrays["part"][F] == q["part"], axis=1)
+        Fp = F[sel]
+        assert len(Fp) == q["faces"]
+        a, b, c = S[Fp[:, 0]], S[Fp[:, 1]], S[Fp[:, 2]]
+        assert int((np.einsum("ij,ij->i", a, np.cross(b, c)) <= 0).sum()) == q["flips_template"] == 0
+        err = np.degrees(np.abs(_corner_angles(S, Fp) - _corner_angles(V, Fp)))
+        assert err.mean() == pytest.approx(q["angle_error_mean"], rel=1e-9)
+        assert np.median(err) == pytest.approx(q["angle_error_median"], rel=1e-9)
+
+
+def test_cli_happy_path_and_bad_input(tmp_path):
+    V, F = two_parts()
+    mesh = tmp_path / "t.ply"
+    write_ply(mesh, V, F)
+    out = tmp_path / "out"
+    cmd = [sys.executable, "-m", "data_pipelines.parameterize", f"mesh={mesh}", f"out={out}"]
+    r = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert sorted(p.name for p in out.iterdir()) == ["quality.json", "sphere.npz"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["out", "t.ply"]       # no outputs/, .hydra, logs
+    d = load_sphere(out)
+    quality = json.loads((out / "quality.json").read_text())
+    assert [q["part"] for q in quality] == [0, 1]
+    assert quality[1]["fill_vertices"] > 0 and quality[0]["fill_vertices"] == 0
+    for q in quality:
+        for k in ("part", "name", "vertices", "faces", "fill_vertices", "fill_faces", "euler", "flips",
+                  "angle_error_mean", "angle_error_median", "angle_error_p99", "log_area_std", "method", "seconds"):
+            assert k in q
+        assert q["euler"] == 2 and q["flips"] == 0
+    recompute(V, F, d, quality)
+    # bad input: missing mesh → one error line, exit 2, no output directory
+    bad = tmp_path / "bad"
+    r = subprocess.run([sys.executable, "-m", "data_pipelines.parameterize", "mesh=nope.obj", f"out={bad}"],
+                       cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert r.returncode == 2
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error:") and "nope.obj" in lines[0]
+    assert not bad.exists()
+
+
+def test_api_labels_body(tmp_path):
+    V, F, lab = body()
+    p = parameterize(V, F, lab, {0: "leg", 10: "torso", 20: "head"})
+    assert [q["part"] for q in p.quality] == [0, 10, 20]
+    assert [q["name"] for q in p.quality] == ["leg", "torso", "head"]
+    assert [q["boundary_loops"] for q in p.quality] == [1, 2, 1]
+    assert np.array_equal(p.part, lab)
+    assert all(q["flips"] == 0 and q["euler"] == 2 for q in p.quality)
+    assert np.allclose(np.linalg.norm(p.sphere, axis=1), 1)
+    for c in p.parts:   # closed parts: template rows first, fill last, and flip-free
+        assert np.array_equal(c.V[: len(c.vertices)], V[c.vertices])
+        assert np.array_equal(c.vertices[c.F[: c.n_template_faces]], F[c.template_faces])
+        assert (face_dets(c.sphere, c.F) > 0).all()
+    save_parameterization(p, tmp_path / "o")
+    d = load_sphere(tmp_path / "o")
+    assert np.array_equal(d["part"], lab) and np.array_equal(d["sphere"], p.sphere)
+    assert np.array_equal(d["p1_sphere"], p.parts[1].sphere)
+    recompute(V, F, d, json.loads((tmp_path / "o" / "quality.json").read_text()))
+    with pytest.raises(UserError, match="not empty"):
+        save_parameterization(p, tmp_path / "o")
+
+
+def test_bad_inputs(tmp_path):
+    V, F, lab = body()
+    write_ply(tmp_path / "b.ply", V, F)
+    cfg = {"mesh": str(tmp_path / "b.ply"), "out": str(tmp_path / "o")}
+    for arr, msg in [(lab[:-1], "entries but the mesh has"), (lab.astype(np.float64), "must be integers"),
+                     (lab.reshape(-1, 1), "shape")]:
+        np.save(tmp_path / "l.npy", arr)
+        with pytest.raises(UserError, match=msg) as ei:
+            run(dict(cfg, labels=str(tmp_path / "l.npy")))
+        assert "l.npy" in str(ei.value)
+    with pytest.raises(UserError, match="not found"):
+        load_labels(tmp_path / "missing.npy", len(V))
+    t = trimesh.creation.torus(1.0, 0.3, major_sections=12, minor_sections=6)
+    write_ply(tmp_path / "torus.ply", np.asarray(t.vertices), np.asarray(t.faces))
+    with pytest.raises(UserError, match="torus.ply.*genus 1"):
+        run(dict(cfg, mesh=str(tmp_path / "torus.ply")))
+    Vn = V.copy()
+    Vn[3] = np.inf
+    write_ply(tmp_path / "nan.ply", Vn, F)
+    with pytest.raises(UserError, match="nan.ply.*non-finite"):
+        run(dict(cfg, mesh=str(tmp_path / "nan.ply")))
+    Fd = F.copy()
+    Fd[7, 2] = Fd[7, 0]
+    with pytest.raises(UserError, match="degenerate"):
+        parameterize(V, Fd)
+    with pytest.raises(UserError, match="mesh: required"):
+        run({"out": str(tmp_path / "o")})
+    assert not (tmp_path / "o").exists()
+    with pytest.raises(UserError, match="sphere map not found"):
+        load_sphere(tmp_path / "o")
