@@ -23,3 +23,12 @@ reproduce: $(STAMP)
 
 clean:
 	rm -rf $(VENV) data/prepared
+
+# DVC pipeline (dvc.yaml). Its commands call `python`, so the venv goes first on PATH.
+.PHONY: params pipeline report
+params: $(STAMP)  ## regenerate params.yaml from conf/ (commit it with any change to conf/ defaults)
+	$(BIN)/python -m benchmarks.stages.launch params
+pipeline: $(STAMP)  ## dvc repro: data → train matrix → results/ (quick profile by default)
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
+report: $(STAMP)  ## results/ from the existing runs/ (no training)
+	$(BIN)/python -m benchmarks.report --runs runs --out results --data data --size $$($(BIN)/python -c "import yaml; print(yaml.safe_load(open('params.yaml'))['dataset']['size'])")
