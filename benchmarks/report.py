@@ -245,6 +245,7 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/qualitative.{png,pdf}` | per-vertex error colour maps of test mesh 0, SIS (local) vs BCI, 1000 input points | `report` stage, from each run's `qualitative.npz` |
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` (not a DVC stage) |
+| `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
 
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
