@@ -23,10 +23,9 @@ stages:
         - data_pipelines/synthetic
         - data_pipelines/mesh_io.py
         - conf/dataset/${item}.yaml
-      params:
+      params:   # prepare reads only cfg.dataset and cfg.paths
         - dataset
         - paths
-        - profile_name
       outs:
         - ${paths.data}/prepared/${item}-${dataset.size}
 
