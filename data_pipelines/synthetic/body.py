@@ -302,29 +302,50 @@ def raw_labels(V, parts):
         arm = ((V - (sh + 0.075 * a)) @ a > 0) & (_line_dist(V, sh, a) < 0.11)
         lab[arm] = names.index(f"{side}_arm")
         if parts == 10:
-            hand = arm & ((V - (wr + 0.01 * a)) @ a > 0)
+            hand = arm & ((V - (wr - 0.06 * a)) @ a > 0)  # cut on the forearm: tiny hands stay parts
             lab[hand] = names.index(f"{side}_hand")
     head = (V[:, 1] > 1.475) & (np.hypot(V[:, 0], V[:, 2]) < 0.16)
     lab[head] = names.index("head")
     return lab
 
 
-def clean_labels(F, lab, n_vertices, max_iter=50):
+def _parent_part(names):
+    """Label → label of the part it is cut from (torso for head/arms/legs, arm/leg for hand/foot)."""
+    out = {}
+    for i, n in enumerate(names):
+        if n.endswith("_hand"):
+            out[i] = names.index(n.replace("_hand", "_arm"))
+        elif n.endswith("_foot"):
+            out[i] = names.index(n.replace("_foot", "_leg"))
+        elif n != "torso":
+            out[i] = names.index("torso")
+    return out
+
+
+def clean_labels(F, lab, n_vertices, names=PARTS6, max_iter=100):
     """Relabel stray vertices so each part (faces with 3 equal labels) is one manifold patch.
 
-    A vertex moves to the most common other label among its neighbours when it has no face of its
-    own part, pinches its part's boundary (boundary degree > 2), or lies in a minor component.
+    A vertex moves to the most common other label among its neighbours (to the parent part when
+    adjacent) when it has no face of its own part, is the tip of a single "ear" face of a cut-off
+    part (a jagged loop that hole filling folds), pinches its part's boundary (boundary degree
+    > 2), or lies in a minor component.
     """
     lab = lab.copy()
+    parent = _parent_part(list(names))
+    children = {}
+    for c, p in parent.items():
+        children.setdefault(p, []).append(c)
+    moved = np.zeros(n_vertices, dtype=bool)
     A = _vertex_adjacency(F, n_vertices)
     A = (A + A.T).tocsr()
     for _ in range(max_iter):
         bad = np.zeros(n_vertices, dtype=bool)
         fl = lab[F]
         same = (fl[:, 0] == fl[:, 1]) & (fl[:, 1] == fl[:, 2])
-        has = np.zeros(n_vertices, dtype=bool)
-        has[F[same].ravel()] = True
-        bad |= ~has
+        count = np.bincount(F[same].ravel(), minlength=n_vertices)
+        bad |= count == 0  # no face of its own part
+        child = np.isin(lab, list(parent))
+        bad |= child & (count == 1)  # a lone "ear" face of a cut-off part sticking across the cut
         for l in np.unique(lab):
             Fl = F[same & (fl[:, 0] == l)]
             if len(Fl) == 0:
@@ -341,11 +362,22 @@ def clean_labels(F, lab, n_vertices, max_iter=50):
                 bad[verts[cv != main]] = True
         if not bad.any():
             return lab
+        # Move towards the parent part when adjacent; a vertex still bad after such a move pulls
+        # its child-part neighbours into the parent too (parents only grow, so this terminates).
         new = lab.copy()
         for v in np.flatnonzero(bad):
+            l = int(lab[v])
             nb = A.indices[A.indptr[v]:A.indptr[v + 1]]
-            other = lab[nb][lab[nb] != lab[v]]
-            if len(other):
+            other = lab[nb][lab[nb] != l]
+            par = parent.get(l)
+            if moved[v]:
+                kids = nb[np.isin(lab[nb], children.get(l, []))]
+                new[kids] = l
+                moved[kids] = True
+            elif par is not None and np.any(other == par):
+                new[v] = par
+                moved[v] = True
+            elif len(other):
                 new[v] = np.bincount(other).argmax()
         lab = new
     raise RuntimeError("synth_body: part labels did not converge to clean cuts")
@@ -354,7 +386,7 @@ def clean_labels(F, lab, n_vertices, max_iter=50):
 @functools.lru_cache(maxsize=8)
 def body_template(size: str, parts: int):
     V, F = body_mesh(size)
-    lab = clean_labels(F, raw_labels(V, parts), len(V))
+    lab = clean_labels(F, raw_labels(V, parts), len(V), PARTS10 if parts == 10 else PARTS6)
     for a in (V, F, lab):
         a.setflags(write=False)
     return V, F, lab
