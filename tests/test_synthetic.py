@@ -185,6 +185,8 @@ def test_body_structure_and_parts(parts):
         assert len(loops) == exp, (name, loops)
         # every vertex of the part lies on one of its faces (no stray labels)
         assert set(np.unique(F[fm])) == set(np.flatnonzero(lab == l)), name
+        if name != "torso":  # no lone "ear" face across a cut (jagged loops fold hole patches)
+            assert np.bincount(F[fm].ravel())[np.flatnonzero(lab == l)].min() >= 2, name
 
 
 def test_body_realistic(body_tiny):
