@@ -212,13 +212,20 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
     if data_root is not None and size is not None:
         items, quality = [], {}
         for ds in datasets:
-            items.append(spherical_item(ds, data_root, size))
-            qpath = Path(data_root) / "sphere" / f"{ds}-{size}" / "quality.json"
-            if not qpath.is_file():
-                raise UserError(f"{qpath}: not found (needed for the parameterisation quality table)")
-            quality[ds] = json.loads(qpath.read_text())
-        written += plots.plot_spherical(items, fig / "spherical")
-        written += tables.write_quality(tables.quality_frame(quality), tab)
+            try:
+                item = spherical_item(ds, data_root, size)
+                qpath = Path(data_root) / "sphere" / f"{ds}-{size}" / "quality.json"
+                if not qpath.is_file():
+                    raise UserError(f"{qpath}: not found (needed for the parameterisation quality table)")
+                quality[ds] = json.loads(qpath.read_text())
+                items.append(item)
+            except UserError as exc:
+                if strict:
+                    raise
+                print(f"warning: {ds} left out of the spherical figure and quality table: {exc}")
+        if items:
+            written += plots.plot_spherical(items, fig / "spherical")
+            written += tables.write_quality(tables.quality_frame(quality), tab)
     if sweeps_root is not None:
         written += report_sweeps(sweeps_root, out_root)
     written.append(write_readme(out_root, data_root is not None and size is not None))
