@@ -15,8 +15,11 @@ Free widths and the fixed parts of each decoder (defaults per dataset family):
 * ``tdeform``: depth fixed (face 6, body 8, as the reference code); free: W.
 * ``lsa_small``: channels [128, c1, 32, 32, 16, 3] (face, c1 = 64) / [128, c1, 64, 32, 16, 3]
   (body, c1 = 92); ``feastnet``: [128, c1, 64, 48, 32, 3] (the reference's feast list, c1 = 88);
-  free: c1 — when c1 alone cannot reach the target (small budgets, other templates) every
-  channel is scaled by a common factor and c1 is then re-tuned.
+  free: c1 — when c1 alone cannot reach the target (small budgets, templates with fewer levels,
+  which use [c0, last L middle channels, 3]) every channel is scaled by a common factor α and
+  one channel is re-tuned (``solve_channels``).
+* ``tdeform`` on small budgets, where one width step exceeds ±1 %: the nearest depth that fits.
+* ``sis`` likewise: single parts' widths are re-tuned, smallest part first.
 Among the widths inside the tolerance the solver takes the count closest to the target.
 Reference points (tests): 378,123 (LSA-small), 375,183 (TDeform D6 W260), 377,289 (SIS face),
 547,074 (SIS body, 6 parts W131), 549,453 (TDeform D8 W270), encoder 821,332.
@@ -177,34 +180,40 @@ def solve_width_mlp(method: str, fn: Callable[[int], int], target: int) -> int:
     return w
 
 
-def solve_channels(method: str, fn: Callable[[list], int], base: Sequence[int], target: int,
-                   fixed_first: bool = True) -> list[int]:
-    """Free c1 first (others at the reference values); else scale all channels, then re-tune c1."""
-    base = list(base)
-    def with_c1(ch, c1):
+def solve_channels(method: str, fn: Callable[[list], int], base: Sequence[int], target: int) -> list[int]:
+    """Channels [c0, c1, …, c_L, 3] for a target count.
+
+    1. c1 alone (the others at the reference values), if that lands inside the tolerance with c1
+       within [½, 2]× its reference value (COMA → the reference list itself);
+    2. else every channel scaled by a common factor α (proportions kept; closest count), then the
+       single channel whose re-tuning needs the smallest relative change is re-tuned.
+    """
+    base = [int(c) for c in base]
+    ok = lambda ch: abs(fn(ch) - target) <= TOLERANCE * target
+
+    def retune(ch, i):
+        def one(c):
+            out = list(ch)
+            out[i] = c
+            return fn(out)
         out = list(ch)
-        out[1] = c1
+        out[i] = _best_int(one, target)
         return out
-    c1 = _best_int(lambda c: fn(with_c1(base, c)), target)
-    best = with_c1(base, c1)
-    if abs(fn(best) - target) <= TOLERANCE * target:
-        return best
-    cands = []
-    for alpha in np.geomspace(1 / 512, 64, 1500):
-        ch = [max(1, int(round(alpha * c))) for c in base[:-1]] + [base[-1]]
-        if max(ch) > MAX_WIDTH:
-            continue
-        ch = with_c1(ch, _best_int(lambda c: fn(with_c1(ch, c)), target))
-        cands.append((abs(fn(ch) - target), abs(math.log(alpha)), ch))
-    err, _, best = min(cands, key=lambda t: (t[0], t[1]))
-    for i in range(len(best) - 2, 0, -1):      # re-tune single channels, finest step (last) first
-        if abs(fn(best) - target) <= TOLERANCE * target:
-            break
-        def one(c, i=i):
-            ch = list(best)
-            ch[i] = c
-            return fn(ch)
-        best[i] = _best_int(one, target)
+
+    cand = retune(base, 1)
+    if ok(cand) and 0.5 * base[1] <= cand[1] <= 2 * base[1]:
+        return cand
+    scaled = lambda a: [max(1, int(round(a * c))) for c in base[:-1]] + [base[-1]]
+    grid = [a for a in np.geomspace(1 / 512, 64, 4000) if max(scaled(a)) <= MAX_WIDTH]
+    alpha = min(grid, key=lambda a: (abs(fn(scaled(a)) - target), abs(math.log(a))))
+    best = scaled(alpha)
+    if not ok(best):
+        options = [retune(best, i) for i in range(1, len(best) - 1)] + [retune(best, 0)]
+        good = [o for o in options if ok(o)]
+        if good:
+            best = min(good, key=lambda o: max(abs(o[i] - best[i]) / best[i] for i in range(len(o))))
+        else:
+            best = min(options, key=lambda o: abs(fn(o) - target))
     smallest = fn([1] * (len(base) - 1) + [base[-1]])
     largest = fn([min(MAX_WIDTH, 64 * c) for c in base[:-1]] + [base[-1]])
     _check(method, fn(best), target, smallest, largest)
@@ -243,16 +252,27 @@ def solve_sis(part_sizes: Sequence[int], family: str, target: int | None, latent
     count = lambda ws: sis_decoder_params(depths, ws, latent)
     w = _best_int(lambda w: count(widths_of(w)), target)
     widths = widths_of(w)
-    # the common width's step can exceed ±1 % on small budgets: re-tune single parts' widths,
-    # smallest part first (its step is the finest), until the count is inside the tolerance
-    for p in np.argsort(np.asarray(part_sizes), kind="stable"):
+    # the common width's step can exceed ±1 % on small budgets: re-tune the width of one class of
+    # parts with equal (depth, ratio) — smallest class first, so parts of equal shape stay batched —
+    # then, if still needed, of single parts (smallest first), until inside the tolerance
+    classes: dict = {}
+    for p in range(len(depths)):
+        classes.setdefault((depths[p], ratios[p]), []).append(p)
+    size = lambda ps: sum(part_sizes[p] for p in ps)
+    candidates = sorted(classes.values(), key=size)
+    candidates += [[int(p)] for p in np.argsort(np.asarray(part_sizes), kind="stable")]
+    for ps in candidates:
         if abs(count(widths) - target) <= TOLERANCE * target:
             break
-        def one(x, p=p):
+        def one(x, ps=ps):
             ws = list(widths)
-            ws[p] = x
+            for p in ps:
+                ws[p] = x
             return count(ws)
-        widths[p] = _best_int(one, target)
+        x = _best_int(one, target)
+        if abs(one(x) - target) < abs(count(widths) - target):
+            for p in ps:
+                widths[p] = x
     _check("sis", count(widths), target, count([1] * len(depths)), count([MAX_WIDTH] * len(depths)))
     return depths, widths
 

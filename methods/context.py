@@ -11,7 +11,6 @@ reads ``cfg.paths.{prepared,sphere,hierarchy}``.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -57,24 +56,35 @@ def _edges_from_neighbours(nbr: np.ndarray, n: int) -> np.ndarray:
     return e.T.copy()
 
 
-@dataclass
 class TemplateContext:
-    name: str
-    family: str
-    xyz: torch.Tensor                      # (V,3) float32 metres
-    faces: torch.Tensor                    # (F,3) int64
-    part: torch.Tensor                     # (V,) int64 part id 0..P-1
-    sphere: torch.Tensor                   # (V,3) float64 unit vectors (per-part sphere map)
-    level_sizes: list[int]
-    down: list[tuple]                      # per level l: (rows, cols, weights, (n_{l+1}, n_l))
-    up: list[tuple]                        # per level l: (rows, cols, weights, (n_l, n_{l+1}))
-    neighbours: list[torch.Tensor]         # per level (n_l, 9) int64, slot 0 self, pad = n_l
-    level_edges: list[torch.Tensor]        # per level (2, E) int64 1-ring edges (both directions)
-    mean: torch.Tensor                     # (V,3) float32
-    std: torch.Tensor                      # (V,3) float32
-    edges: torch.Tensor = field(init=False)  # (2, E) template 1-ring
+    """Template tensors for the methods (a plain class, not a dataclass: Hydra's ``instantiate``
+    would turn a dataclass keyword argument into a structured config)."""
 
-    def __post_init__(self):
+    def __init__(self, name: str, family: str, xyz: torch.Tensor, faces: torch.Tensor,
+                 part: torch.Tensor, sphere: torch.Tensor, level_sizes: list[int], down: list[tuple],
+                 up: list[tuple], neighbours: list[torch.Tensor], level_edges: list[torch.Tensor],
+                 mean: torch.Tensor, std: torch.Tensor):
+        self.name = name
+        self.family = family
+        self.xyz = xyz                      # (V,3) float32 metres
+        self.faces = faces                  # (F,3) int64
+        self.part = part                    # (V,) int64 part id 0..P-1
+        self.sphere = sphere                # (V,3) float64 unit vectors (per-part sphere map)
+        self.level_sizes = level_sizes
+        self.down = down                    # per level l: (rows, cols, weights, (n_{l+1}, n_l))
+        self.up = up                        # per level l: (rows, cols, weights, (n_l, n_{l+1}))
+        self.neighbours = neighbours        # per level (n_l, 9) int64, slot 0 self, pad = n_l
+        self.level_edges = level_edges      # per level (2, E) int64 1-ring edges (both directions)
+        self.mean = mean                    # (V,3) float32
+        self.std = std                      # (V,3) float32
+        self.counting_only = False          # True: placeholder sphere/neighbourhoods (counts only)
+        self._post_init()
+
+    def __repr__(self) -> str:
+        return (f"TemplateContext({self.name!r}, family={self.family!r}, V={self.n_vertices}, "
+                f"parts={self.part_sizes}, levels={self.level_sizes})")
+
+    def _post_init(self):
         self.edges = self.level_edges[0] if self.level_edges else torch.as_tensor(
             _edges_from_faces(self.faces.numpy(), self.n_vertices))
         ids = self.part.numpy()
@@ -99,10 +109,10 @@ class TemplateContext:
                     down: Sequence[Any] = (), up: Sequence[Any] = (), neighbours: Sequence[Any] = (),
                     mean=None, std=None, level_faces: Sequence[Any] | None = None,
                     name: str = "template", family: str | None = None) -> "TemplateContext":
-        V = np.asarray(template_V, dtype=np.float64)
-        F = np.asarray(faces, dtype=np.int64)
-        part = np.asarray(part, dtype=np.int64)
-        S = np.asarray(sphere, dtype=np.float64)
+        V = np.array(template_V, dtype=np.float64)          # copies: inputs may be read-only memmaps
+        F = np.array(faces, dtype=np.int64)
+        part = np.array(part, dtype=np.int64)
+        S = np.array(sphere, dtype=np.float64)
         for fname, arr in (("template_V", V), ("sphere", S)):
             _check_finite(fname, arr)
         n = len(V)
@@ -111,8 +121,10 @@ class TemplateContext:
                             f"match {n} template vertices")
         if part.min() < 0 or np.unique(part).size != part.max() + 1:
             raise UserError("template context: part ids must be 0..P-1, every part non-empty")
-        mean = np.zeros((n, 3)) if mean is None else np.asarray(mean, dtype=np.float64)
-        std = np.ones((n, 3)) if std is None else np.asarray(std, dtype=np.float64)
+        mean = np.zeros((n, 3)) if mean is None else np.array(mean, dtype=np.float64)
+        std = np.ones((n, 3)) if std is None else np.array(std, dtype=np.float64)
+        if mean.shape != (n, 3) or std.shape != (n, 3):
+            raise UserError(f"template context: mean {mean.shape} / std {std.shape} must be ({n}, 3)")
         _check_finite("mean", mean), _check_finite("std", std)
         std = np.where(std == 0, 1.0, std)
         nbrs = [np.asarray(a, dtype=np.int64) for a in neighbours]
@@ -145,6 +157,35 @@ class TemplateContext:
                    neighbours=[torch.as_tensor(a) for a in nbrs], level_edges=edges,
                    mean=torch.as_tensor(mean, dtype=torch.float32),
                    std=torch.as_tensor(std, dtype=torch.float32))
+
+    @classmethod
+    def from_sizes(cls, n_vertices: int, part_sizes: Sequence[int], level_sizes: Sequence[int],
+                   name: str = "template", family: str | None = None, V=None, F=None,
+                   part=None) -> "TemplateContext":
+        """Count-only context from sizes alone (no data files): placeholder geometry, sphere,
+        neighbourhoods (self only) and D/U with the right shapes. Parameter counts depend on
+        sizes only, so methods built on it have their exact parameter counts (budget checks)."""
+        import scipy.sparse as sp
+
+        L = [int(n) for n in level_sizes]
+        if L[0] != n_vertices or sum(part_sizes) != n_vertices:
+            raise UserError(f"sizes: level sizes {L} / part sizes {list(part_sizes)} do not add up "
+                            f"to {n_vertices} vertices")
+        rng = np.random.default_rng(0)
+        V = rng.normal(size=(n_vertices, 3)) if V is None else V
+        part = np.repeat(np.arange(len(part_sizes)), part_sizes) if part is None else part
+        S = rng.normal(size=(n_vertices, 3))
+        S /= np.linalg.norm(S, axis=1, keepdims=True)
+        ids = np.arange(n_vertices)
+        F = np.stack([ids, np.roll(ids, -1), np.roll(ids, -2)], 1) if F is None else F
+        nbrs = [np.concatenate([np.arange(n)[:, None], np.full((n, 8), n)], 1) for n in L]
+        D = [sp.csr_matrix((np.ones(L[i + 1]), (np.arange(L[i + 1]), np.arange(L[i + 1]))),
+                           shape=(L[i + 1], L[i])) for i in range(len(L) - 1)]
+        U = [sp.csr_matrix((np.ones(L[i]), (np.arange(L[i]), np.arange(L[i]) % L[i + 1])),
+                           shape=(L[i], L[i + 1])) for i in range(len(L) - 1)]
+        ctx = cls.from_arrays(V, F, part, S, L, D, U, nbrs, name=name, family=family)
+        ctx.counting_only = True
+        return ctx
 
     @classmethod
     def from_dirs(cls, prepared: str | Path, sphere: str | Path, hierarchy: str | Path,

@@ -98,3 +98,45 @@ def sr_batch(ctx: TemplateContext, x_norm: torch.Tensor, n_points: int = 200, se
     s = sampler.sample(n_points, x_norm.shape[0], np.random.default_rng(seed), subset=subset).to_torch()
     pts = x_norm[torch.arange(x_norm.shape[0])[:, None], s.sample_ids]
     return {"x": x_norm, "sr": s, "points_xyz": pts}, sampler
+
+
+def single_mesh():
+    """(ctx, x (1,V,3) normalised): one deformed mesh of the face-like template."""
+    ctx, X = normalised_context_and_data()
+    x = ((torch.as_tensor(X, dtype=torch.float32) - ctx.mean) / ctx.std)[:1]
+    return ctx, x
+
+
+def overfit(model, batch: dict, target: torch.Tensor, steps: int, lr: float = 3e-3):
+    """Adam on mean L1 for ``steps`` steps with a linear lr decay to 0 (a stable final value);
+    returns (initial loss, final loss evaluated after the last step)."""
+    opt = torch.optim.Adam(model.parameters(), lr=lr)
+    sched = torch.optim.lr_scheduler.LambdaLR(opt, lambda s: 1 - s / steps)
+    first = None
+    for _ in range(steps):
+        opt.zero_grad()
+        loss = (model(batch) - target).abs().mean()
+        loss.backward()
+        opt.step()
+        sched.step()
+        first = float(loss.detach()) if first is None else first
+    with torch.no_grad():
+        return first, float((model(batch) - target).abs().mean())
+
+
+def grads_everywhere(model, loss) -> list[str]:
+    """Names of trainable parameters that got no (or an all-zero) gradient."""
+    loss.backward()
+    return [n for n, p in model.named_parameters() if p.requires_grad and (p.grad is None or not p.grad.abs().sum() > 0)]
+
+
+import pytest  # noqa: E402
+
+
+@pytest.fixture(autouse=False)
+def one_thread():
+    """Run a test on one intra-op thread (2 contended cores: threads spin-wait); restore after."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -3,6 +3,7 @@ _target_: methods.tdeform.TDeform
 name: tdeform
 latent: 64
 base: template           # template (paper: template + offset) | mean_direct (reference code)
+input_scale: unit        # unit (centred, unit RMS radius) | metres (reference code)
 depth: null              # null = family default (face 6, body 8)
 width: null              # null = solved for the budget
 activation: gelu
