@@ -68,7 +68,9 @@ def plot_points_curves(df: pd.DataFrame, methods: Sequence[str], stem: Path, tit
         if ax.get_legend_handles_labels()[0]:
             ax.legend()
         else:
-            ax.text(0.5, 0.5, "missing", transform=ax.transAxes, ha="center", va="center", color="red")
+            ax.text(0.5, 0.5, "missing runs", transform=ax.transAxes, ha="center", va="center", color="red")
+            pts = sorted(df["points"].unique())
+            ax.set_xlim(pts[0] - 100, pts[-1] + 100)
     profiles = sorted({p for p in df.get("profile", []) if isinstance(p, str) and p})
     fig.suptitle(f"{title} ({', '.join(profiles) or 'unknown'} profile; error bars: 95 % CI over test meshes)",
                  fontsize=10)

@@ -222,6 +222,12 @@ def fmt_number(value: Any, decimals: int = 3) -> str:
     return str(value)
 
 
+def fmt_int(value: Any) -> str:
+    """Counts: 18856.0 → '18,856'; NaN → missing."""
+    v = _num(value)
+    return MISSING if math.isnan(v) else f"{int(round(v)):,}"
+
+
 def fmt_params_k(value: Any) -> str:
     """The paper's style: 378000 → 378K."""
     v = _num(value)
@@ -284,8 +290,9 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
 
     md = [
         "# Table I — mesh reconstruction (L2 error, inference time, decoder parameters)\n",
-        f"**{label}.** Our columns: test-set mean per-vertex L2 error in mm (± 95 % CI over test meshes), "
-        "wall time to infer the whole test set in seconds (batch 64, median of repeats), decoder "
+        f"**{label}**{'; our times on ' + ', '.join(devices) if devices else ''}. Our columns: test-set mean "
+        "per-vertex L2 error in mm (± 95 % CI over test meshes), wall time to infer the whole test set in "
+        "seconds (median of repeats after a warm-up batch, data loading excluded), decoder "
         "parameter count, ✓/✗ = decodes at arbitrary resolution. `dense L2` = error against the "
         "generator's continuous ground truth at denser points (continuous methods only).\n",
         f"Paper columns: {paper.CITATION}; measured on the **real** dataset named in the header "
@@ -304,7 +311,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
                   f"{ph} L2 (mm)", f"{ph} time (s)", f"{ph} params"]
         rows = [[paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
                  fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.dense_l2_mm) if r.continuous else "n/a",
-                 fmt_number(r.time_s), fmt_number(r.params),
+                 fmt_number(r.time_s), fmt_int(r.params),
                  fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params)]
                 for r in block.itertuples()]
         md.append(f"## {ds} (paper: {paper_ds})\n")
@@ -320,7 +327,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         for r in block.itertuples():
             tex.append(" & ".join(latex_escape(c) for c in (
                 r.dataset, paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
-                fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.time_s), fmt_number(r.params),
+                fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.time_s), fmt_int(r.params),
                 fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params),
             )) + r" \\")
     tex += [r"\bottomrule", r"\end{tabular}", ""]
@@ -376,18 +383,43 @@ def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
 
 
 # -- parameterisation quality -------------------------------------------------------------------
+QUALITY_MD_COLUMNS = {  # column → (header, decimals or None for integers / text)
+    "dataset": ("dataset", None), "part": ("part", None), "name": ("name", None), "method": ("method", None),
+    "vertices": ("vertices", None), "faces": ("faces", None), "fill_vertices": ("fill vertices", None),
+    "flips": ("flips", None), "flipped_area_fraction": ("flipped area", 4),
+    "angle_error_mean": ("angle err. mean (°)", 3), "angle_error_median": ("median (°)", 3),
+    "angle_error_p99": ("p99 (°)", 3), "log_area_std": ("std log area ratio", 3),
+    "min_relative_area": ("min rel. area", 4), "centroid_norm": ("centroid norm", 2), "seconds": ("seconds", 2),
+}
+
+
 def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
-    """parameterization_quality.csv / .md (one row per dataset × part)."""
+    """parameterization_quality.csv (every field) / .md (the main ones) — one row per dataset × part."""
     out_dir = Path(out_dir)
-    header = list(df.columns)
-    rows = [[fmt_number(v, 4) if not isinstance(v, str) else v for v in r] for r in df.itertuples(index=False)]
+    cols = [c for c in QUALITY_MD_COLUMNS if c in df.columns] or list(df.columns)
+    header = [QUALITY_MD_COLUMNS.get(c, (c, None))[0] for c in cols]
+    rows = []
+    for r in df[cols].itertuples(index=False):
+        cells = []
+        for c, v in zip(cols, r):
+            dec = QUALITY_MD_COLUMNS.get(c, (c, 4))[1]
+            if isinstance(v, str):
+                cells.append(v)
+            elif dec is None:
+                cells.append(fmt_int(v) if not isinstance(v, (bool, np.bool_)) else fmt_number(v))
+            elif c == "centroid_norm" and math.isfinite(_num(v)):
+                cells.append(f"{_num(v):.1e}")
+            else:
+                cells.append(fmt_number(_num(v), dec))
+        rows.append(cells)
     md = [
         "# Spherical parameterisation quality (per closed part)\n",
-        "From each dataset's `quality.json` (SPEC §3.3): flips = faces with det(s_i, s_j, s_k) ≤ 0; "
-        "angle errors in degrees (mesh corner angle vs the chordal sphere triangle's); area distortion "
-        "= std of log(normalised sphere area / normalised mesh area); centroid norm after Möbius "
-        "centring; method used and seconds.\n",
-        markdown_table(header, rows),
+        "From each dataset's `quality.json` (SPEC §3.3), measured on the part's original template faces: "
+        "flips = faces with det(s_i, s_j, s_k) ≤ 0 and their area fraction; angle error = |mesh corner angle − "
+        "chordal sphere-triangle angle| in degrees; std of log(normalised sphere area / normalised mesh area); "
+        "smallest relative face area; centroid norm after Möbius centring; method used and seconds. "
+        "`fill vertices` were added by hole filling. Every field is in the CSV.\n",
+        markdown_table(header, rows, "lrll" + "r" * (len(cols) - 4)),
     ]
     return [write_csv(df, out_dir / "parameterization_quality.csv"),
             _write_text(out_dir / "parameterization_quality.md", "\n".join(md))]
