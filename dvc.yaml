@@ -62,6 +62,27 @@ stages:
       outs:
         - ${paths.data}/hierarchy/${item}-${dataset.size}
 
+  # Parameter counts and budget-solved widths of every method (SPEC §4.8) → results/tables/params.*
+  count_params:
+    foreach: ${matrix.datasets}
+    do:
+      cmd: python -m benchmarks.stages.launch count_params dataset=${item}
+      deps:
+        - benchmarks/stages/launch.py
+        - benchmarks/params.py
+        - methods
+        - data_pipelines/prepared.py
+        - data_pipelines/hierarchy.py
+        - conf/dataset/${item}.yaml
+        - conf/method
+        - ${paths.data}/prepared/${item}-${dataset.size}
+        - ${paths.data}/sphere/${item}-${dataset.size}
+        - ${paths.data}/hierarchy/${item}-${dataset.size}
+      params:
+        - params.yaml:
+      outs:
+        - ${matrix.runs}/params/${item}
+
   # Task 1, reconstruction (paper Table I): only this task's valid dataset × method pairs.
   train_reconstruction:
     matrix:
@@ -144,6 +165,7 @@ stages:
       - benchmarks/stages/matrix.yaml
       - ${matrix.runs}/reconstruction
       - ${matrix.runs}/super_resolution
+      - ${matrix.runs}/params
       - ${paths.data}/sphere
       - ${paths.data}/prepared
     params:
@@ -165,6 +187,10 @@ stages:
       - results/tables/parameterization_quality.csv:
           cache: false
       - results/tables/parameterization_quality.md:
+          cache: false
+      - results/tables/params.csv:
+          cache: false
+      - results/tables/params.md:
           cache: false
       - results/plots/super_resolution.pdf:
           cache: false

@@ -197,6 +197,24 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
     written += plots.plot_points_curves(sr_df, ["sis_local", "sis_wo_fusion"], fig / "ablation",
                                         "Ablation: SIS with vs without feature fusion")
 
+    counts, missing_p = {}, []
+    for ds in datasets:
+        path = Path(runs_root) / "params" / ds / "params.json"
+        if path.is_file():
+            data = json.loads(path.read_text())
+            if not isinstance(data, list):
+                raise UserError(f"{path}: expected a JSON list of per-method counts")
+            counts[ds] = data
+        else:
+            missing_p.append(str(path))
+    if missing_p and strict:
+        raise UserError(f"parameter counts missing: {', '.join(missing_p)} (run `dvc repro count_params`, "
+                        "or pass --allow-missing)")
+    if counts:
+        profiles = {tables.profile_name(r.metrics) for r in recon if r.metrics} - {""}
+        written += tables.write_params_table(tables.params_frame(counts), tab,
+                                             profiles.pop() if len(profiles) == 1 else "")
+
     entries, missing_q = {}, []
     for ds in datasets:
         entries[ds] = {}
@@ -246,6 +264,7 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 |---|---|---|
 | `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/reconstruction/<dataset>/<method>/metrics.json` |
 | `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/super_resolution/<dataset>/<method>/metrics.json` |
+| `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/params/<dataset>/params.json` (`count_params` stage: `python -m benchmarks.params`) |
 | `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
 | `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset | `report` stage |
 | `plots/ablation.{png,pdf}` | L2 vs input points, SIS with vs without feature fusion | `report` stage |

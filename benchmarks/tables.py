@@ -425,6 +425,53 @@ def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
             _write_text(out_dir / "parameterization_quality.md", "\n".join(md))]
 
 
+# -- parameter budgets ---------------------------------------------------------------------------
+PARAMS_COLUMNS = ["dataset", "method", "decoder_params", "total_params", "target", "deviation_pct",
+                  "within_tolerance", "count", "continuous", "widths"]
+
+
+def params_frame(counts: Mapping[str, Sequence[Mapping[str, Any]]]) -> pd.DataFrame:
+    """One row per dataset × method from each dataset's ``benchmarks.params`` JSON list."""
+    rows = []
+    for ds, items in counts.items():
+        for it in items:
+            counted = it.get("decoder_params") if it.get("count", "decoder") == "decoder" else it.get("total_params")
+            target = it.get("target")
+            rows.append({
+                "dataset": ds, "method": it.get("method"),
+                "decoder_params": it.get("decoder_params"), "total_params": it.get("total_params"),
+                "target": target,
+                "deviation_pct": 100.0 * (counted - target) / target if target and counted is not None else math.nan,
+                "within_tolerance": it.get("within_tolerance"), "count": it.get("count", ""),
+                "continuous": it.get("continuous"),
+                "widths": "; ".join(f"{k}={v}" for k, v in (it.get("widths") or {}).items()),
+            })
+    return pd.DataFrame(rows, columns=PARAMS_COLUMNS)
+
+
+def write_params_table(df: pd.DataFrame, out_dir: Path, profile: str = "") -> list[Path]:
+    """params.csv / params.md: decoder and total parameter counts against the budget (SPEC §4.8)."""
+    out_dir = Path(out_dir)
+    header = ["dataset", "method", "decoder params", "total params", "budget target", "Δ %", "within ±1 %",
+              "arbitrary res.", "widths"]
+    rows = [[r.dataset, paper.METHOD_LABELS.get(r.method, r.method), fmt_int(r.decoder_params), fmt_int(r.total_params),
+             fmt_int(r.target) if r.target is not None and math.isfinite(_num(r.target)) else "–",
+             f"{r.deviation_pct:+.2f}" if math.isfinite(_num(r.deviation_pct)) else "–",
+             fmt_number(r.within_tolerance) if r.within_tolerance is not None and r.within_tolerance is not pd.NA
+             and not (isinstance(r.within_tolerance, float) and math.isnan(r.within_tolerance)) else "–",
+             fmt_number(bool(r.continuous)) if r.continuous is not None else "–", r.widths]
+            for r in df.itertuples()]
+    md = [
+        "# Parameter counts and budgets (SPEC §4.8)\n",
+        f"{profile + ' profile. ' if profile else ''}Budget targets are the paper's Table I counts "
+        "(face 378K, body 547K; decoder only, as the reference code counts them) times the profile's "
+        "`params.budget_scale`; the budget solver picks each decoder's free widths. The shared encoder is "
+        "excluded from `decoder params` and included in `total params`.\n",
+        markdown_table(header, rows, "llrrrrccl"),
+    ]
+    return [write_csv(df, out_dir / "params.csv"), _write_text(out_dir / "params.md", "\n".join(md))]
+
+
 # -- sweeps ---------------------------------------------------------------------------------------
 SWEEP_METRICS = ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "test_set_inference_s",
                  "decoder_params", "total_params")

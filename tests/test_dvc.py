@@ -46,7 +46,7 @@ def test_matrix_expands_to_valid_pairs_only(stage_names):
     assert trains == expected
     assert {m for m in MATRIX["reconstruction_methods"]} == VALID["reconstruction"]
     assert {m for m in MATRIX["super_resolution_methods"]} == VALID["super_resolution"]
-    for kind in ("prepare", "parameterize", "hierarchy"):
+    for kind in ("prepare", "parameterize", "hierarchy", "count_params"):
         assert {n for n in stage_names if n.startswith(kind + "@")} == {f"{kind}@{d}" for d in MATRIX["datasets"]}
     assert "report" in stage_names
 
@@ -79,6 +79,7 @@ def test_stage_structure():
     for stem in ("table1", "super_resolution"):
         for ext in ("csv", "md", "tex"):
             assert f"results/tables/{stem}.{ext}" in outs
+    assert {"results/tables/params.csv", "results/tables/params.md"} <= set(outs)
     for fig in ("super_resolution", "ablation", "qualitative", "spherical"):
         assert f"results/plots/{fig}.png" in plots and f"results/plots/{fig}.pdf" in outs
     assert "results/README.md" in outs
@@ -199,6 +200,23 @@ out = Path(args["out"])
 out.mkdir(parents=True, exist_ok=True)
 (out / "levels.json").write_text(json.dumps({"vertices": [6]}))
 '''
+FAKE_PARAMS = '''
+import json
+from pathlib import Path
+import hydra
+
+@hydra.main(config_path="../conf", config_name="config", version_base=None)
+def main(cfg):
+    rows = [{"method": "sis", "decoder_params": 1000, "total_params": 2000, "target": 1000, "continuous": True,
+             "count": cfg.params.count, "within_tolerance": True, "widths": {"width": 8}}]
+    out = Path(cfg.out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "params.json").write_text(json.dumps(rows))
+    print(out / "params.json")
+
+if __name__ == "__main__":
+    main()
+'''
 FAKE_TRAIN = '''
 import json, sys
 from pathlib import Path
@@ -226,7 +244,7 @@ if __name__ == "__main__":
 @pytest.fixture(scope="module")
 def fake_pipeline(tmp_path_factory):
     """A copy of the real dvc.yaml, params.yaml, conf/, launcher and report with fake entry points
-    and a reduced matrix (1 dataset, 1 method per task): 7 stages."""
+    and a reduced matrix (1 dataset, 1 method per task): 8 stages."""
     root = tmp_path_factory.mktemp("pipeline")
     for rel in ("dvc.yaml", "params.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
                 "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
@@ -239,7 +257,8 @@ def fake_pipeline(tmp_path_factory):
                          "super_resolution_methods": ["sis_local"]}}
     (root / "benchmarks/stages/matrix.yaml").write_text(yaml.safe_dump(matrix))
     for rel, text in (("data_pipelines/prepare.py", FAKE_PREPARE), ("data_pipelines/parameterize.py", FAKE_PARAMETERIZE),
-                      ("data_pipelines/hierarchy.py", FAKE_HIERARCHY), ("benchmarks/train.py", FAKE_TRAIN)):
+                      ("data_pipelines/hierarchy.py", FAKE_HIERARCHY), ("benchmarks/train.py", FAKE_TRAIN),
+                      ("benchmarks/params.py", FAKE_PARAMS)):
         (root / rel).write_text(text)
     spec = yaml.safe_load((root / "dvc.yaml").read_text())
     for st in spec["stages"].values():  # other code dependencies: empty stand-ins
@@ -267,7 +286,7 @@ def test_fake_pipeline_runs_end_to_end(fake_pipeline):
     root, _, first = fake_pipeline
     assert "Running stage 'report'" in first.stdout
     for rel in ("results/tables/table1.csv", "results/tables/super_resolution.md", "results/plots/spherical.png",
-                "results/README.md", "results/runs/reconstruction/synth_face/sis/metrics.json",
+                "results/README.md", "results/tables/params.md", "results/runs/reconstruction/synth_face/sis/metrics.json",
                 "results/runs/super_resolution/synth_face/sis_local/metrics.json", "dvc.lock"):
         assert (root / rel).is_file(), rel
     metrics = json.loads((root / "results/runs/reconstruction/synth_face/sis/metrics.json").read_text())
@@ -295,6 +314,7 @@ def test_param_change_reruns_train_not_data(fake_pipeline):
     changed = set(json.loads(status))
     assert {"train_reconstruction@synth_face-sis", "train_super_resolution@synth_face-sis_local"} <= changed
     assert not any(s.startswith(("prepare", "parameterize", "hierarchy")) for s in changed), changed
+    assert "count_params@synth_face" in changed  # budgets depend on params.yaml as a whole
     res = _dvc("repro", "--single-item", "train_reconstruction@synth_face-sis", cwd=root, env=env)
     assert "train.epochs=3" in res.stdout
     metrics = json.loads((root / "results/runs/reconstruction/synth_face/sis/metrics.json").read_text())

@@ -61,6 +61,14 @@ def make_fake_runs(runs: Path, data: Path | None = None, size: str = "small", sk
                     noise = amp * np.sin(V[:, 1:2] * 40 + np.arange(3)) * rng.random((len(V), 1))
                     np.savez(d / "qualitative.npz", pred=(V + noise).astype(np.float32), target=V.astype(np.float32),
                              faces=F, index=np.int64(0), points=np.int64(1000))
+    for ds in MATRIX["datasets"]:
+        if ("params", ds, None) in skip:
+            continue
+        save_json(runs / "params" / ds / "params.json", [
+            {"method": m, "decoder_params": 47_200 + i, "total_params": 150_000, "target": None if m == "bci" else 47_250,
+             "continuous": m != "lsa_small", "count": "decoder", "within_tolerance": None if m == "bci" else True,
+             "widths": {"width": 64}}
+            for i, m in enumerate(["sis", "sis_local", "sis_wo_fusion", "lsa_small", "feastnet", "tdeform", "bci"])])
     if data is not None:
         for ds in MATRIX["datasets"]:
             write_ply(data / "prepared" / f"{ds}-{size}" / "template.ply", V, F)
@@ -92,7 +100,8 @@ def test_report_writes_every_file(full_report):
     res = root / "results"
     expected = [f"tables/table1.{e}" for e in ("csv", "md", "tex")] + \
         [f"tables/super_resolution.{e}" for e in ("csv", "md", "tex")] + \
-        ["tables/parameterization_quality.csv", "tables/parameterization_quality.md", "README.md"] + \
+        ["tables/parameterization_quality.csv", "tables/parameterization_quality.md", "README.md",
+         "tables/params.csv", "tables/params.md"] + \
         [f"plots/{n}.{e}" for n in ("super_resolution", "ablation", "qualitative", "spherical") for e in ("png", "pdf")]
     for rel in expected:
         assert (res / rel) in written, rel
@@ -138,6 +147,22 @@ def test_allow_missing_marks_rows(tmp_path, no_figures):
     assert "missing" in (tmp_path / "results/tables/table1.md").read_text()
     sr = pd.read_csv(tmp_path / "results/tables/super_resolution.csv")
     assert (sr[(sr.dataset == "synth_face") & (sr.method == "bci")].status == "missing").all()
+
+
+def test_params_table(full_report):
+    root, _ = full_report
+    df = pd.read_csv(root / "results/tables/params.csv")
+    assert len(df) == 7 * len(MATRIX["datasets"])
+    sis = df[(df.dataset == "synth_face") & (df.method == "sis")].iloc[0]
+    assert sis.decoder_params == 47_200 and abs(sis.deviation_pct - 100 * (47_200 - 47_250) / 47_250) < 1e-9
+    md = (root / "results/tables/params.md").read_text()
+    assert "quick profile" in md and "| synth_face | BCI |" in md
+
+
+def test_missing_params_is_an_error(tmp_path):
+    make_fake_runs(tmp_path / "runs", skip={("params", "synth_body", None)})
+    with pytest.raises(UserError, match="params/synth_body/params.json"):
+        rep.report(tmp_path / "runs", tmp_path / "results")
 
 
 def test_bad_metrics_field_named(tmp_path):

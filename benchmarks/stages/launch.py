@@ -3,6 +3,7 @@
     python -m benchmarks.stages.launch prepare      dataset=synth_face
     python -m benchmarks.stages.launch parameterize dataset=synth_body
     python -m benchmarks.stages.launch hierarchy    dataset=synth_body
+    python -m benchmarks.stages.launch count_params dataset=synth_body   # parameter budgets
     python -m benchmarks.stages.launch train        dataset=synth_face method=sis task=reconstruction
     python -m benchmarks.stages.launch train ... --dry-run      # print the command only
 
@@ -49,7 +50,7 @@ REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
 MATRIX_FILE = Path(__file__).resolve().parent / "matrix.yaml"
 MATRIX_GROUPS = ("dataset", "method", "task")
-STAGES = ("prepare", "parameterize", "hierarchy", "train")
+STAGES = ("prepare", "parameterize", "hierarchy", "count_params", "train")
 RESULTS_RUNS = Path("results") / "runs"
 
 
@@ -285,6 +286,11 @@ def run_dir(task: str, dataset: str, method: str, runs_root: str | None = None) 
     return Path(root) / task / dataset / method
 
 
+def params_dir(dataset: str, runs_root: str | None = None) -> Path:
+    root = runs_root or yaml.safe_load(MATRIX_FILE.read_text())["matrix"]["runs"]
+    return Path(root) / "params" / dataset
+
+
 def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[list[str], Any]:
     """The entry-point command line for ``stage`` and ``item`` (and the composed item config)."""
     from omegaconf import OmegaConf
@@ -306,6 +312,9 @@ def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]
         return cmd, cfg
     if stage == "hierarchy":
         return py + ["data_pipelines.hierarchy", f"mesh={template}", f"out={cfg.paths.hierarchy}"], cfg
+    if stage == "count_params":
+        out = params_dir(item["dataset"])
+        return py + ["benchmarks.params", *overrides, f"out_dir={out}", f"hydra.run.dir={out}"], cfg
     if stage == "train":
         missing = [g for g in MATRIX_GROUPS if g not in item]
         if missing:
@@ -372,6 +381,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return rc
     if args.stage == "train":
         print(f"published {publish_metrics(item)}")
+    if args.stage == "count_params":
+        path = params_dir(item["dataset"]) / "params.json"
+        if not path.is_file() or not isinstance(json.loads(path.read_text()), list):
+            raise UserError(f"{path}: benchmarks.params did not write a JSON list")
     return 0
 
 
