@@ -20,11 +20,11 @@ from pathlib import Path
 
 import hydra
 import numpy as np
-from hydra.utils import instantiate
 from omegaconf import DictConfig, OmegaConf
 
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import save_json
+from methods import build_method
 
 METHODS = ("sis", "sis_local", "sis_wo_fusion", "lsa_small", "feastnet", "tdeform", "bci")
 CONF = Path(__file__).resolve().parents[1] / "conf"
@@ -96,7 +96,7 @@ def count_methods(cfg: DictConfig, ctx, methods=METHODS) -> list[dict]:
     rows = []
     for name in methods:
         mcfg = method_config(cfg, name)
-        model = instantiate(mcfg.method, context=ctx, _recursive_=False)
+        model = build_method(mcfg.method, ctx)
         dec, tot = int(model.decoder_parameters()), int(model.total_parameters())
         target = getattr(model, "budget_target", None)
         if target is not None and kind == "total":

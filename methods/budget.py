@@ -210,6 +210,12 @@ def solve_channels(method: str, fn: Callable[[list], int], base: Sequence[int], 
     if not ok(best):
         options = [retune(best, i) for i in range(1, len(best) - 1)] + [retune(best, 0)]
         good = [o for o in options if ok(o)]
+        if not good:   # other scales: scaled list + one re-tuned channel, nearest scale first
+            for a in sorted(grid[::8], key=lambda a: abs(math.log(a / alpha))):
+                good = [o for o in (retune(scaled(a), i) for i in range(len(best) - 1)) if ok(o)]
+                if good:
+                    best = scaled(a)
+                    break
         if good:
             best = min(good, key=lambda o: max(abs(o[i] - best[i]) / best[i] for i in range(len(o))))
         else:
