@@ -58,3 +58,16 @@ def test_paper_profile_one_optimisation_step(tmp_path):
     assert groups[0]["weight_decay"] == 5e-5 and groups[1]["weight_decay"] == 0.0
     assert groups[0]["lr"] == pytest.approx(1e-3 * 0.98)      # StepLR stepped once
     assert ck["scheduler"]["gamma"] == 0.98
+
+
+@pytest.mark.parametrize("method", ["sis", "lsa_small", "tdeform"])
+def test_paper_profile_one_step_with_real_method_and_paper_budget(tmp_path, method):
+    """The real method at the paper's decoder budget (face 378K ± 1 %) takes one Adam step."""
+    from data_pipelines.hierarchy import build_hierarchy
+
+    data = tiny_data(level=2, n_train=70)
+    data.hierarchy = build_hierarchy(data.template_V, data.F)
+    cfg = compose_cfg(["profile=paper", "train.max_steps=1", f"method={method}", "eval.dense=false"], out_dir=tmp_path)
+    m = train(cfg, data=data)
+    assert m["steps_trained"] == 1 and m["method"] == method
+    assert abs(m["decoder_params"] - 378_000) <= 3_780

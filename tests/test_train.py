@@ -134,3 +134,38 @@ def test_missing_prepared_data_names_the_build_command(tmp_path):
     cfg = compose_cfg(["profile=test", f"paths.data={tmp_path}/nowhere"], out_dir=tmp_path / "run")
     with pytest.raises(UserError, match=r"python -m data_pipelines.prepare dataset=synth_face dataset.size=tiny"):
         train(cfg, build_method=tiny_method)
+
+
+def test_rerunning_a_finished_run_only_re_evaluates(tmp_path, data):
+    a = run(tmp_path, data)
+    mtime = (tmp_path / "checkpoints" / "last.pt").stat().st_mtime_ns
+    b = run(tmp_path, data)
+    assert strip_s(a) == strip_s(b)
+    assert (tmp_path / "checkpoints" / "last.pt").stat().st_mtime_ns == mtime   # no epoch retrained
+
+
+@pytest.fixture(scope="module")
+def real_data():
+    from data_pipelines.hierarchy import build_hierarchy
+
+    d = tiny_data(level=2, n_train=40)
+    d.hierarchy = build_hierarchy(d.template_V, d.F)
+    return d
+
+
+def test_real_method_resumes_exactly(tmp_path, real_data):
+    ov = ["method=sis", "train.epochs=2", "eval.dense_max_meshes=4"]
+    full = train(compose_cfg(BASE + ov, out_dir=tmp_path / "a"), data=real_data)
+    train(compose_cfg(BASE + ov + ["train.stop_after_epoch=1"], out_dir=tmp_path / "c"), data=real_data)
+    resumed = train(compose_cfg(BASE + ov, out_dir=tmp_path / "c"), data=real_data)
+    assert strip_s(resumed) == strip_s(full)
+    assert full["method"] == "sis" and full["continuous"] and full["dense_mode"] == "decoded"
+
+
+def test_real_super_resolution_methods_share_subsets(tmp_path, real_data):
+    ov = ["task=super_resolution", "train.epochs=1", "eval.dense_max_meshes=4"]
+    bci = train(compose_cfg(BASE + ov + ["method=bci"], out_dir=tmp_path / "bci"), data=real_data)
+    sis = train(compose_cfg(BASE + ov + ["method=sis_local"], out_dir=tmp_path / "sis"), data=real_data)
+    assert bci["epochs_trained"] == 0 and bci["decoder_params"] == 0 and bci["dense_mode"] == "upsampled"
+    assert sis["dense_mode"] == "decoded" and sis["points"] == bci["points"]
+    assert set(sis["l2_mm_by_points"]) == {"500", "1000", "1500"}
