@@ -92,11 +92,10 @@ def build_model(cfg: DictConfig, data: RunData, build_method=None):
     """(model, context): cfg.method instantiated with the template context (``build_method(cfg, data)`` in tests)."""
     if build_method is not None:
         return build_method(cfg, data), None
-    from hydra.utils import instantiate
+    from methods import build_method as instantiate_method
 
     ctx = build_context(data, cfg)
-    # _partial_: the context (a dataclass of tensors) must not go through OmegaConf
-    return instantiate(cfg.method, _partial_=True, _recursive_=False)(context=ctx), ctx
+    return instantiate_method(cfg.method, ctx), ctx
 
 
 def is_trainable(model: torch.nn.Module) -> bool:
