@@ -211,8 +211,13 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
     s_side = np.mean(np.abs(w_in - np.roll(w_in, 1)))
     z = z * np.sqrt(s_side / n_side)
     S = _inv_stereo_north(z)
-    # south-pole step: quasi-conformal correction of the northern region
+    # south-pole step: quasi-conformal correction of the northern region. On coarse, long thin
+    # parts (a limb of a few hundred vertices) the Beltrami system (its stiffness is not a Tutte
+    # matrix) can fold faces that the north step had right: keep a correction only when it has no
+    # more flipped faces than the north-step map (whose planar step has positive-weight rows
+    # almost everywhere), else the north-step map itself.
     order = np.argsort(S[:, 2], kind="stable")
+    best, best_flips = S, _flip_count(S, F)
     for frac in (south_fraction, min(0.5, 5 * south_fraction)):
         nfix = max(int(round(n * frac)), 3)
         fixed = order[:nfix]
@@ -223,8 +228,19 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
             g = _solve_spd_block(K, fixed, np.stack([P[fixed].real, P[fixed].imag], 1))
         g = g[:, 0] + 1j * g[:, 1]
         if np.isfinite(g).all():
-            return _inv_stereo_south(g)
-    return S
+            T = _inv_stereo_south(g)
+            flips = _flip_count(T, F)
+            if flips == 0 or flips <= best_flips:
+                return T
+    return best
+
+
+def _flip_count(S: np.ndarray, F: np.ndarray) -> int:
+    """Faces with det ≤ 0 (or non-finite) under the majority orientation (as ``_orient`` picks it)."""
+    if not np.isfinite(S).all():
+        return len(F)
+    d = face_dets(S, F)
+    return int(min((d <= 0).sum(), (d >= 0).sum()))
 
 
 # ----------------------------------------------------------------------------------------------

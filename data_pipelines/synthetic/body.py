@@ -35,9 +35,11 @@ from data_pipelines.synthetic import (
 )
 
 TEMPLATE_SIZES = {
-    "tiny": dict(vertices=520, grid=0.012),
-    "small": dict(vertices=1250, grid=0.010),
-    "full": dict(vertices=6890, grid=0.007),  # DFAUST / SMPL: 6,890 vertices, 13,776 faces
+    # around: target vertices around each limb cross-section (limb density warp, below); tiny
+    # cannot afford more within 600 vertices; full (DFAUST-like) has ≥ 12 unwarped (k = 1)
+    "tiny": dict(vertices=600, grid=0.012, around=4.5),
+    "small": dict(vertices=1250, grid=0.010, around=6),
+    "full": dict(vertices=6890, grid=0.007, around=9),  # DFAUST / SMPL: 6,890 vertices, 13,776 faces
 }
 SEQUENCE_SIZES = {
     "tiny": dict(subjects=2, motions=6, frames=(14, 16)),      # ≤ 192 meshes
@@ -192,14 +194,124 @@ def body_mesh(size: str):
     V, F = _largest_component(V, F)
     target_faces = 2 * cfg["vertices"] - 4
     # igl.decimate (shortest-edge collapse, midpoint placement) keeps triangles well shaped (qslim
-    # makes long slivers along the limbs); then project the vertices back onto the level set.
-    U, G, _, _ = igl.decimate(np.asfortranarray(V), np.asfortranarray(F.astype(np.int32)), int(target_faces))
+    # makes long slivers along the limbs). It spends vertices uniformly by area, which leaves a
+    # coarse template only ~5 vertices around a forearm; so it runs in a warped space where the thin
+    # limb segments are scaled up (``_limb_warp``), and each vertex is mapped back by the warp's
+    # exact inverse, then projected back onto the level set.
+    region, profiles = _limb_warp(V, F, cfg["vertices"], cfg["around"])
+    Vw = _apply_limb_warp(V, region, profiles)
+    U, G, _, I = igl.decimate(np.asfortranarray(Vw), np.asfortranarray(F.astype(np.int32)), int(target_faces))
+    used = np.unique(G)
     U, G = _compact(U, G)
+    U = _apply_limb_warp(U, region[np.asarray(I)[used]], profiles, inverse=True)
     U = _project_to_surface(U, G)
     if _signed_volume(U, G) < 0:
         G = G[:, [0, 2, 1]]
     _check_closed_genus0(U, G, f"synth_body/{size} template")
     return np.ascontiguousarray(U), np.ascontiguousarray(G)
+
+
+# Limb density warp. Each limb is a straight chain (arm: shoulder → hand along the arm axis; leg:
+# hip → ankle axis, the foot lying beyond the ankle) with axial coordinate t and radial offset q.
+# The warp maps o + t·a + q to o + s(t)·a + k(t)·q with s' = k^WARP_AXIAL: a diffeomorphism of
+# space (Jacobian triangular with positive diagonal), the identity for t ≤ t0, so it is continuous
+# with the unwarped torso; its inverse is exact (t from the monotone s, then q / k).
+# k(t) = max(1, around · ROUND_SPACING · h / (2π R(t))) (non-decreasing down the limb, at most
+# WARP_MAX), with R(t) the limb radius of the SDF primitives and h the mean edge length the
+# decimator will reach in the warped space (fixed point: h depends on the warped area): every limb
+# section keeps ≈ ``around`` (TEMPLATE_SIZES) vertices around its circumference (DFAUST/SMPL: ≥ ~10
+# around a forearm). At full size k = 1 throughout (the template is the plain decimation).
+ROUND_SPACING = 1.1      # spacing of the vertices around a limb ≈ 1.1 × mean edge length (measured)
+WARP_MAX = 3.0           # at most 3× more vertices around a limb than plain decimation gives
+WARP_AXIAL = 0.5         # axial scale = k**0.5: triangles ≤ √k elongated along the limb, cost ∝ k^1.5
+ARM_RAMP = (0.10, 0.22)  # k ramps in from 1 over this t range (m along the arm from the shoulder)
+LEG_RAMP = (0.22, 0.40)  # … and along the leg from the hip joint (well below the crotch)
+
+
+def _limb_chains():
+    """Per limb: origin, unit axis, radius profile (t, R) from the SDF primitives, ramp, side."""
+    def ellipse_radius(a, b):  # radius of the circle with the ellipse's perimeter (Ramanujan)
+        return 0.5 * (3 * (a + b) - np.sqrt((3 * a + b) * (a + 3 * b)))
+
+    out = []
+    for s, (sh, el, wr), (hp, kn, an) in ((1, (5, 6, 7), (11, 12, 13)), (-1, (8, 9, 10), (14, 15, 16))):
+        o, a = J_REST[sh], (_aL if s == 1 else _aR)
+        cones = {prm[0].tobytes(): prm for kind, prm, b in PRIMITIVES if kind == "cone" and b in (sh, el)}
+        up, fo = cones[J_REST[sh].tobytes()], cones[J_REST[el].tobytes()]
+        hand = next(prm for kind, prm, b in PRIMITIVES if kind == "ell" and b == wr)
+        t_el, t_wr = (J_REST[el] - o) @ a, (J_REST[wr] - o) @ a
+        r_hand = ellipse_radius(hand[2][1], hand[2][2])
+        prof = [(0.0, up[2]), (t_el, up[3]), (t_el, fo[2]), (t_wr, fo[3]), (t_wr + 0.05, r_hand), (2.0, r_hand)]
+        out.append(dict(o=o, a=a, prof=np.array(prof), ramp=ARM_RAMP, kind="arm", side=s))
+        o = J_REST[hp]
+        a = (J_REST[an] - o) / np.linalg.norm(J_REST[an] - o)
+        cones = [prm for kind, prm, b in PRIMITIVES if kind == "cone" and b in (hp, kn, an)]
+        th, sn, ft = cones  # thigh, shin, foot (primitive order)
+        t_kn, t_an = (J_REST[kn] - o) @ a, (J_REST[an] - o) @ a
+        prof = [(0.0, th[2]), (t_kn, th[3]), (t_kn, sn[2]), (t_an, sn[3]), (t_an + 0.05, ft[3]), (2.0, ft[3])]
+        out.append(dict(o=o, a=a, prof=np.array(prof), ramp=LEG_RAMP, kind="leg", side=s))
+    return out
+
+
+def _limb_regions(V):
+    """Chain index per vertex (−1: torso / head, not warped). Below its ramp a chain is the identity."""
+    region = np.full(len(V), -1, dtype=np.int64)
+    for i, c in enumerate(_limb_chains()):
+        P = V - c["o"]
+        t = P @ c["a"]
+        r = np.linalg.norm(P - t[:, None] * c["a"], axis=1)
+        m = t > c["ramp"][0] - 0.02
+        m &= (r < 0.11) if c["kind"] == "arm" else (c["side"] * V[:, 0] > 0)
+        if np.any(region[m] >= 0):
+            raise RuntimeError("synth_body: limb warp regions overlap")
+        region[m] = i
+    return region
+
+
+def _warp_profile(c, h, around):
+    """Tabulated (t, k, s) of chain c for decimation edge length h."""
+    t = np.linspace(-0.2, 2.0, 22001)
+    R = np.interp(t, c["prof"][:, 0], c["prof"][:, 1])
+    k = np.clip(around * ROUND_SPACING * h / (2 * np.pi * R), 1.0, WARP_MAX)
+    k = np.maximum.accumulate(k)  # limbs taper: never fewer vertices around further down
+    k = 1.0 + (k - 1.0) * smoothstep(np.clip((t - c["ramp"][0]) / (c["ramp"][1] - c["ramp"][0]), 0.0, 1.0))
+    ka = k ** WARP_AXIAL
+    s = t[0] + np.concatenate([[0.0], np.cumsum(0.5 * (ka[1:] + ka[:-1]) * np.diff(t))])
+    return t, k, s
+
+
+def _limb_warp(V, F, n_vertices, around, iters=8):
+    """(region per vertex, per-chain profiles or None) for decimating (V, F) to n_vertices."""
+    region = _limb_regions(V)
+    area = lambda X: 0.5 * np.linalg.norm(np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]]), axis=1).sum()
+    A = area(V)
+    profiles = None
+    for _ in range(iters):
+        h = np.sqrt(2.0 * A / (np.sqrt(3.0) * n_vertices))  # closed mesh: 2n faces of (√3/4)h²
+        profiles = [_warp_profile(c, h, around) for c in _limb_chains()]
+        if all(p[1].max() == 1.0 for p in profiles):
+            return region, None
+        A = area(_apply_limb_warp(V, region, profiles))
+    return region, profiles
+
+
+def _apply_limb_warp(V, region, profiles, inverse=False):
+    if profiles is None:
+        return V
+    W = np.array(V, dtype=np.float64)
+    for i, (c, (t_, k_, s_)) in enumerate(zip(_limb_chains(), profiles)):
+        m = region == i
+        P = W[m] - c["o"]
+        t = P @ c["a"]
+        q = P - t[:, None] * c["a"]
+        if inverse:
+            t2 = np.interp(t, s_, t_)
+            q2 = q / np.interp(t2, t_, k_)[:, None]
+        else:
+            t2 = np.interp(t, t_, s_)
+            q2 = q * np.interp(t, t_, k_)[:, None]
+        W[m] = c["o"] + t2[:, None] * c["a"] + q2
+    return W
 
 
 def _narrow_band_sdf(xs, ys, zs, h, step=4):
