@@ -8,7 +8,7 @@ paths:
   sphere: data/sphere/synth_face-small
   hierarchy: data/hierarchy/synth_face-small
 train:
-  epochs: 8
+  epochs: 2
   batch_size: 64
   lr: 0.001
   lr_decay: 0.98
@@ -37,7 +37,7 @@ eval:
   - 1500
   dense: true
   dense_levels: 1
-  dense_max_meshes: 256
+  dense_max_meshes: 64
   dense_upsample_methods:
   - bci
 dataset:
