@@ -77,7 +77,7 @@ class GroupedMLP(nn.Module):
         broadcast leading dims after G."""
         pieces = [x] if torch.is_tensor(x) else list(x)
         h = self._project(0, pieces)
-        h = h + self.biases[0].reshape(self.groups, *([1] * (h.dim() - 2)), -1)
+        h = h + self.biases[0].to(h.dtype).reshape(self.groups, *([1] * (h.dim() - 2)), -1)
         h = h.reshape(self.groups, -1, h.shape[-1])
         n = h.shape[1]
         for layer in range(1, self.depth + 1):
@@ -87,7 +87,7 @@ class GroupedMLP(nn.Module):
                 skip = torch.broadcast_to(skip, (self.groups, *self._lead(pieces), skip.shape[-1]))
                 skip = skip.reshape(self.groups, n, -1)
                 w_h = self.weights[layer][:, self.in_dim:]
-                h = torch.baddbmm(self.biases[layer], h, w_h) + skip
+                h = torch.baddbmm(self.biases[layer], h, w_h) + skip.to(h.dtype)
             else:
                 h = torch.baddbmm(self.biases[layer], h, self.weights[layer])
         return h
