@@ -32,6 +32,7 @@ from tqdm import tqdm
 
 from benchmarks import metrics as M
 from benchmarks.batches import BatchMaker, actual_points
+from benchmarks.fastpath import check_precision, forward_loss
 from benchmarks.evaluate import (
     attach_log_file,
     build_model,
@@ -182,6 +183,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     opt = torch.optim.Adam(param_groups(model, float(tc.weight_decay)), lr=float(tc.lr))
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
     loss_fn = make_loss(cfg, data, device)
+    precision = check_precision(tc.get("precision", "fp32"))
     bm = BatchMaker(data, cfg, device)
     X = data.splits["train"]
     Xval = data.splits["val"]
@@ -226,8 +228,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             idx = perm[step * B:(step + 1) * B]
             rng = np.random.default_rng([int(cfg.seed), epoch, step, 1]) if bm.sr else None
             batch = bm.make(np.asarray(X[idx]), rng, n_train_pts)
-            pred = model(batch)
-            loss = loss_fn(pred, batch["x"])
+            pred, loss = forward_loss(model, batch, loss_fn, precision, device)   # train.precision (fastpath)
             if not torch.isfinite(loss):
                 raise TrainingDiverged(
                     f"training diverged: loss is {loss.item()} at epoch {epoch + 1}, step {step + 1} "

@@ -38,6 +38,7 @@ train:
   max_steps: null         # cap on total optimisation steps (then evaluate)
   stop_after_epoch: null  # stop (without evaluating) after this epoch: simulates an interruption
   progress: auto          # tqdm bars: auto (only on a TTY) | true | false
+  precision: fp32         # fp32 | bf16: forward/backward under bf16 autocast (benchmarks/fastpath.py); eval stays fp32
 
 # Parameter counting / budgets (the methods engineer adds keys here).
 params:
