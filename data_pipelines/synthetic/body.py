@@ -395,30 +395,40 @@ def _line_dist(p, c, a):
     return np.linalg.norm(d - (d @ a)[:, None] * a, axis=1)
 
 
-def raw_labels(V, parts):
-    """Per-vertex part label from cut planes (before clean-up)."""
+def raw_labels(V, parts, return_depth=False):
+    """Per-vertex part label from cut planes (before clean-up).
+
+    ``return_depth``: also return each vertex's signed distance past the cut plane of its part
+    (≥ 0 inside the part; 0 for the torso), which ``clean_labels`` uses to keep repaired cuts near
+    their planes.
+    """
     lab = np.full(len(V), PARTS6.index("torso"), dtype=np.int64)
+    depth = np.zeros(len(V))
     names = PARTS10 if parts == 10 else PARTS6
     for s, side in ((1, "left"), (-1, "right")):
         hip = J_REST[11 if s == 1 else 14]
         ank = J_REST[13 if s == 1 else 16]
         a = (ank - hip) / np.linalg.norm(ank - hip)
-        leg = ((V - (hip + 0.15 * a)) @ a > 0) & (_line_dist(V, hip, a) < 0.2) & (s * V[:, 0] > 0)
-        lab[leg] = names.index(f"{side}_leg")
+        d = (V - (hip + 0.15 * a)) @ a
+        leg = (d > 0) & (_line_dist(V, hip, a) < 0.2) & (s * V[:, 0] > 0)
+        lab[leg], depth[leg] = names.index(f"{side}_leg"), d[leg]
         if parts == 10:
-            foot = leg & ((V - (ank - 0.03 * a)) @ a > 0)
-            lab[foot] = names.index(f"{side}_foot")
+            d = (V - (ank - 0.03 * a)) @ a
+            foot = leg & (d > 0)
+            lab[foot], depth[foot] = names.index(f"{side}_foot"), d[foot]
         sh = J_REST[5 if s == 1 else 8]
         wr = J_REST[7 if s == 1 else 10]
         a = _aL if s == 1 else _aR
-        arm = ((V - (sh + 0.075 * a)) @ a > 0) & (_line_dist(V, sh, a) < 0.11)
-        lab[arm] = names.index(f"{side}_arm")
+        d = (V - (sh + 0.075 * a)) @ a
+        arm = (d > 0) & (_line_dist(V, sh, a) < 0.11)
+        lab[arm], depth[arm] = names.index(f"{side}_arm"), d[arm]
         if parts == 10:
-            hand = arm & ((V - (wr - 0.06 * a)) @ a > 0)  # cut on the forearm: tiny hands stay parts
-            lab[hand] = names.index(f"{side}_hand")
+            d = (V - (wr - 0.06 * a)) @ a
+            hand = arm & (d > 0)  # cut on the forearm: tiny hands stay parts
+            lab[hand], depth[hand] = names.index(f"{side}_hand"), d[hand]
     head = (V[:, 1] > 1.475) & (np.hypot(V[:, 0], V[:, 2]) < 0.16)
-    lab[head] = names.index("head")
-    return lab
+    lab[head], depth[head] = names.index("head"), V[head, 1] - 1.475
+    return (lab, depth) if return_depth else lab
 
 
 def _parent_part(names):
@@ -434,13 +444,17 @@ def _parent_part(names):
     return out
 
 
-def clean_labels(F, lab, n_vertices, names=PARTS6, max_iter=100):
+def clean_labels(F, lab, n_vertices, names=PARTS6, max_iter=100, depth=None):
     """Relabel stray vertices so each part (faces with 3 equal labels) is one manifold patch.
 
     A vertex moves to the most common other label among its neighbours (to the parent part when
     adjacent) when it has no face of its own part, is the tip of a single "ear" face of a cut-off
     part (a jagged loop that hole filling folds), pinches its part's boundary (boundary degree
-    > 2), or lies in a minor component.
+    > 2), or lies in a minor component. A vertex still bad after moving to its parent (e.g. a
+    valence-4 zigzag vertex, an ear in either part) pulls child-part neighbours into the parent:
+    with ``depth`` (``raw_labels(..., return_depth=True)``) only the one nearest the cut plane per
+    round, so the repaired cut stays within about an edge of its plane; without, all of them
+    (which can cascade down a limb, e.g. along the heel: a strongly non-planar loop).
     """
     lab = lab.copy()
     parent = _parent_part(list(names))
@@ -484,6 +498,8 @@ def clean_labels(F, lab, n_vertices, names=PARTS6, max_iter=100):
             par = parent.get(l)
             if moved[v]:
                 kids = nb[np.isin(lab[nb], children.get(l, []))]
+                if depth is not None and len(kids):
+                    kids = kids[[np.argmin(depth[kids])]]
                 new[kids] = l
                 moved[kids] = True
             elif par is not None and np.any(other == par):
@@ -498,7 +514,8 @@ def clean_labels(F, lab, n_vertices, names=PARTS6, max_iter=100):
 @functools.lru_cache(maxsize=8)
 def body_template(size: str, parts: int):
     V, F = body_mesh(size)
-    lab = clean_labels(F, raw_labels(V, parts), len(V), PARTS10 if parts == 10 else PARTS6)
+    lab, depth = raw_labels(V, parts, return_depth=True)
+    lab = clean_labels(F, lab, len(V), PARTS10 if parts == 10 else PARTS6, depth=depth)
     for a in (V, F, lab):
         a.setflags(write=False)
     return V, F, lab
