@@ -237,6 +237,6 @@ def plot_spherical(items: Sequence[Mapping], stem: Path) -> list[Path]:
                              ("twilight", axes[:, 2:4], "φ̂ = azimuth / 2π + 0.5   (cyclic: 0 ≡ 1)")):
         fig.colorbar(plt.cm.ScalarMappable(norm=norm, cmap=cmap), ax=axs.ravel().tolist(), location="bottom",
                      shrink=0.8, aspect=40, label=label)
-    fig.suptitle("Spherical coordinates (paper Eq. 2) of a part, on the part and on its conformal sphere",
-                 fontsize=11)
+    fig.suptitle("Spherical coordinates (paper Eq. 2) of a part, on the part and on its conformal sphere\n"
+                 "(gaps on the sphere = the part's open boundaries, filled only to compute the map)", fontsize=11)
     return save_figure(fig, stem)
