@@ -22,6 +22,7 @@ train:
   max_steps: null
   stop_after_epoch: null
   progress: auto
+  precision: fp32
 params:
   count: decoder
   budget_scale: 0.125

@@ -246,7 +246,7 @@ def fake_pipeline(tmp_path_factory):
     """A copy of the real dvc.yaml, params.yaml, conf/, launcher and report with fake entry points
     and a reduced matrix (1 dataset, 1 method per task): 8 stages."""
     root = tmp_path_factory.mktemp("pipeline")
-    for rel in ("dvc.yaml", "params.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
+    for rel in ("dvc.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
                 "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
                 "benchmarks/paper.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py",
                 "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py"):
@@ -256,6 +256,8 @@ def fake_pipeline(tmp_path_factory):
     matrix = {"matrix": {**MATRIX, "datasets": ["synth_face"], "reconstruction_methods": ["sis"],
                          "super_resolution_methods": ["sis_local"]}}
     (root / "benchmarks/stages/matrix.yaml").write_text(yaml.safe_dump(matrix))
+    # params.yaml freshly composed from conf/ (drift of the committed one is the drift test's job)
+    launch.write_params(root / "params.yaml")
     for rel, text in (("data_pipelines/prepare.py", FAKE_PREPARE), ("data_pipelines/parameterize.py", FAKE_PARAMETERIZE),
                       ("data_pipelines/hierarchy.py", FAKE_HIERARCHY), ("benchmarks/train.py", FAKE_TRAIN),
                       ("benchmarks/params.py", FAKE_PARAMS)):
