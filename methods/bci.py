@@ -27,6 +27,8 @@ class BCI(MeshMethod):
         if space not in SPACES:
             raise UserError(f"method.space: unknown value {space!r} (expected one of {SPACES})")
         self.space = space
+        self.register_buffer("mean", context.mean.clone(), persistent=False)
+        self.register_buffer("std", context.std.clone(), persistent=False)
 
     def decoder_parameters(self) -> int:
         return 0
@@ -35,16 +37,16 @@ class BCI(MeshMethod):
         sr = sr_tensors(batch, self.method_name)
         pts = sr["points_xyz"].to(torch.float64)
         if self.space == "metric":
-            ids = sr["sample_ids"]
-            pts = pts * self.context.std[ids].double() + self.context.mean[ids].double()
+            ids = sr["sample_ids"].to(self.std.device)
+            pts = pts.to(self.std.device) * self.std[ids].double() + self.mean[ids].double()
         return {"points": pts, "sr": sr}
 
     def decode(self, code: dict, query: dict | None = None) -> torch.Tensor:
         pts, sr = code["points"], code["sr"]
         if query is None:
-            qids = sr["query_ids"]
+            qids = sr["query_ids"].to(self.std.device)
             tri, bary = sr["tri"], sr["bary"]
-            mean, std = self.context.mean[qids], self.context.std[qids]
+            mean, std = self.mean[qids], self.std[qids]
         else:
             tri, bary = query_sr(query, self.method_name)
             mean, std = query.get("mean"), query.get("std")
@@ -53,9 +55,10 @@ class BCI(MeshMethod):
         B, S, _ = pts.shape
         if tri.numel() and (tri.min() < 0 or tri.max() >= S):
             raise UserError("bci: sr.tri indices outside the samples")
-        flat = (tri + torch.arange(B)[:, None, None] * S).reshape(-1)
+        tri, bary = tri.to(pts.device), bary.to(pts.device)
+        flat = (tri + torch.arange(B, device=pts.device)[:, None, None] * S).reshape(-1)
         vk = pts.reshape(B * S, 3).index_select(0, flat).reshape(*tri.shape, 3)
         v = (bary.to(torch.float64)[..., None] * vk).sum(2)
         if self.space == "metric":
-            v = (v - torch.as_tensor(mean).double()) / torch.as_tensor(std).double()
+            v = (v - torch.as_tensor(mean).to(v.device).double()) / torch.as_tensor(std).to(v.device).double()
         return v.float()

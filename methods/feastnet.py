@@ -37,10 +37,11 @@ class FeaStLayer(nn.Module):
         self._cache: dict = {}
 
     def _batched_edges(self, b: int) -> torch.Tensor:
-        if b not in self._cache:
+        key = (b, str(self.edges.device))
+        if key not in self._cache:
             off = torch.arange(b, device=self.edges.device).repeat_interleave(self.edges.shape[1]) * self.n
-            self._cache = {b: self.edges.repeat(1, b) + off}
-        return self._cache[b]
+            self._cache = {key: self.edges.repeat(1, b) + off}
+        return self._cache[key]
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         b = x.shape[0]

@@ -107,7 +107,7 @@ class SIS(MeshMethod):
             if "sphere" not in query or "part" not in query:
                 raise UserError("sis: a query needs 'sphere' (Q,3) and 'part' (Q,)")
             gamma = sphere_code(torch.as_tensor(query["sphere"]), self.n_freqs, self.scale).to(z.device)
-            index = PartIndex(torch.as_tensor(query["part"]), self.groups)
+            index = PartIndex(torch.as_tensor(query["part"]).cpu(), self.groups)
         B = z.shape[0]
         outs = []
         for g, mlp in enumerate(self.decoders):

@@ -60,7 +60,7 @@ class SISLocal(MeshMethod):
         # widths follow the budget solved for ``sis`` (target reported as None: not a Table I method)
         self.depths, self.widths, _ = resolve_sis_widths(
             context, self.family, self.method_name, depths, widths, width, width_ratios, budget, budget_scale,
-            "decoder" if count == "total" else count, 64)
+            count, 64)   # same solve as sis (incl. params.count=total: sis's decoder share)
         P = context.n_parts
         self.enc_depths = check_part_list("enc_depths", enc_depths, P, self.method_name) or list(self.depths)
         self.enc_widths = check_part_list("enc_widths", enc_widths, P, self.method_name) or list(self.widths)
@@ -89,6 +89,8 @@ class SISLocal(MeshMethod):
                 self.tmp_w.append(nn.Parameter(torch.empty(G, geo, 1).uniform_(-bound, bound)))
                 self.tmp_b.append(nn.Parameter(torch.empty(G, 1, 1).uniform_(-bound, bound)))
             self.bases = nn.Parameter(torch.eye(4).repeat(n_bases, 1, 1))
+        self.register_buffer("sphere", context.sphere.clone(), persistent=False)   # float64
+        self.register_buffer("part", context.part.clone(), persistent=False)
         self._sample_index: dict = {}
         self._query_index: dict = {}
 
@@ -107,7 +109,7 @@ class SISLocal(MeshMethod):
             if len(key) != P + 1 or key[0] != 0 or any(b < a for a, b in zip(key, key[1:])):
                 raise UserError(f"{self.method_name}: sr.part_offsets {list(key)} do not describe the "
                                 f"template's {P} parts")
-            counts = torch.tensor(key[1:]) - torch.tensor(key[:-1])
+            counts = torch.tensor(key[1:]) - torch.tensor(key[:-1])  # (CPU; PartIndex moves per device)
             part_of = torch.repeat_interleave(torch.arange(P), counts)
             self._sample_index[key] = PartIndex(part_of, self.enc_groups)
         return self._sample_index[key]
@@ -119,8 +121,9 @@ class SISLocal(MeshMethod):
             raise UserError(f"{self.method_name}: sr.sample_ids outside the template")
         B, S = ids.shape
         index = self._samples_index(sr["part_offsets"])
-        gamma_s = sphere_code(self.context.sphere[ids], self.n_freqs, self.scale)   # (B,S,40)
-        inp = torch.cat([gamma_s, self.f1(sr["points_xyz"])], dim=-1)
+        ids = ids.to(self.sphere.device)
+        gamma_s = sphere_code(self.sphere[ids], self.n_freqs, self.scale)           # (B,S,40)
+        inp = torch.cat([gamma_s, self.f1(sr["points_xyz"].to(gamma_s.device))], dim=-1)
         outs = []
         for g, mlp in enumerate(self.encoders):
             x = index.gather(g, inp, 1)                              # (B, G, n, 80)
@@ -134,8 +137,11 @@ class SISLocal(MeshMethod):
     def decode(self, code: dict, query: dict | None = None) -> torch.Tensor:
         z, sr = code["z"], code["sr"]
         if query is None:
-            qids = sr["query_ids"]
-            part, sphere, tri, bary = self.context.part[qids], self.context.sphere[qids], sr["tri"], sr["bary"]
+            qids = sr["query_ids"].to(self.part.device)
+            if qids.numel() and qids.min() < 0:
+                raise UserError(f"{self.method_name}: sr.query_ids are −1 (free directions): pass the "
+                                "query's 'part' and 'sphere' to decode()")
+            part, sphere, tri, bary = self.part[qids], self.sphere[qids], sr["tri"], sr["bary"]
         else:
             for k in ("sphere", "part"):
                 if k not in query:
@@ -144,6 +150,7 @@ class SISLocal(MeshMethod):
             tri, bary = query_sr(query, self.method_name)
         B, S, C = z.shape
         Q = part.shape[0]
+        tri, bary, part = tri.to(z.device), bary.to(z.device), part.to(z.device)
         if tri.shape != (B, Q, 3) or bary.shape != (B, Q, 3):
             raise UserError(f"{self.method_name}: tri/bary must be (B,Q,3) = ({B},{Q},3), got "
                             f"{tuple(tri.shape)}/{tuple(bary.shape)}")
@@ -164,10 +171,10 @@ class SISLocal(MeshMethod):
             geo = torch.cat([gamma_q.expand(B, Q, -1),
                              (gk - gamma_q[None, :, None]).reshape(B, Q, -1), lam], dim=-1)
             stack = torch.cat([zhat[:, :, None], zk - zhat[:, :, None]], dim=2)  # (B,Q,4,C)
-        key = part.numpy().tobytes()
+        key = part.cpu().numpy().tobytes()
         index = self._query_index.get(key)
         if index is None:
-            index = PartIndex(part, self.dec_groups)
+            index = PartIndex(part.cpu(), self.dec_groups)
             if len(self._query_index) < 8:
                 self._query_index[key] = index
         outs = []

@@ -38,14 +38,25 @@ class PartIndex:
             raise ValueError("PartIndex: every item must belong to exactly one listed part")
         self.inverse = torch.argsort(perm)
 
+        self._on: dict = {}
+
+    def _dev(self, device) -> tuple:
+        """(index, valid_flat, inverse) on ``device`` (copied once per device)."""
+        key = str(device)
+        if key not in self._on:
+            self._on[key] = ([i.to(device) for i in self.index], [v.to(device) for v in self.valid_flat],
+                             self.inverse.to(device))
+        return self._on[key]
+
     def gather(self, g: int, x: torch.Tensor, dim: int) -> torch.Tensor:
         """Items of group g from x along ``dim`` → the item axis becomes (G, n_max) at ``dim``."""
-        idx = self.index[g]
+        idx = self._dev(x.device)[0][g]
         out = x.index_select(dim, idx.reshape(-1))
         return out.reshape(*x.shape[:dim], *idx.shape, *x.shape[dim + 1:])
 
     def scatter(self, outputs: Sequence[torch.Tensor]) -> torch.Tensor:
         """outputs[g]: (B, G*n_max, C) per group (item-major within part) → (B, n_items, C)."""
-        valid = [o.index_select(1, v) for o, v in zip(outputs, self.valid_flat)]
+        _, valid_flat, inverse = self._dev(outputs[0].device)
+        valid = [o.index_select(1, v) for o, v in zip(outputs, valid_flat)]
         cat = torch.cat(valid, dim=1)
-        return cat.index_select(1, self.inverse)
+        return cat.index_select(1, inverse)
