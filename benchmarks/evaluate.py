@@ -209,8 +209,23 @@ def _decode_dense(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, sel,
     return np.concatenate(outs)
 
 
-def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, device: torch.device, ctx=None) -> tuple[dict, dict]:
-    """Score ``model`` on the test split → (metrics, timing) dictionaries."""
+def write_qualitative(path: Path, pred_m: np.ndarray, target_m: np.ndarray, faces: np.ndarray, points: int) -> None:
+    """``qualitative.npz`` (docs/contracts.md): test mesh 0's prediction and ground truth in metres."""
+    from data_pipelines.mesh_io import atomic_path
+
+    with atomic_path(path) as tmp:
+        with open(tmp, "wb") as fh:
+            np.savez(fh, pred=np.asarray(pred_m, dtype=np.float32), target=np.asarray(target_m, dtype=np.float32),
+                     faces=np.asarray(faces, dtype=np.int64), index=np.int64(0), points=np.int64(points))
+
+
+def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, device: torch.device, ctx=None,
+                   out: Path | None = None) -> tuple[dict, dict]:
+    """Score ``model`` on the test split → (metrics, timing) dictionaries.
+
+    With ``out``, also writes ``out/qualitative.npz`` (test mesh 0 at the main input size) for the
+    report's qualitative figure.
+    """
     model.eval()
     progress = progress_enabled(cfg)
     bm = BatchMaker(data, cfg, device)
@@ -234,6 +249,9 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
     else:
         main_err, main_batches, main_pred = score(model, bm, X, cfg, None, (), "eval", progress)
     res.update(M.summarize_l2(main_err))
+    if out is not None and len(X):
+        write_qualitative(Path(out) / "qualitative.npz", main_pred[0], np.asarray(X[0], dtype=np.float64), data.F,
+                          int(cfg.task.points) if bm.sr else -1)
     if cfg.eval.get("dense", True) and data.synthetic and data.dense_gt is not None:
         res.update(dense_error(model, bm, data, cfg, X, main_pred, ctx))
     timing = time_inference(
@@ -267,7 +285,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
         check_fingerprint(ck, cfg, path)
         model.load_state_dict(ck["model"])
         extra = {"epochs_trained": int(ck.get("epochs_done", ck.get("epoch", 0))), "checkpoint": which}
-    res, timing = evaluate_model(model, data, cfg, device, ctx)
+    res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)
     metrics = {**labels(cfg, data), **extra, **res}
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)

@@ -163,7 +163,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
         log.info("%s has no trainable parameters: evaluation only", type(model).__name__)
         extra = {"epochs_trained": 0, "train_s": 0.0}
     t0 = time.perf_counter()
-    res, timing = evaluate_model(model, data, cfg, device, ctx)
+    res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)
     extra["eval_s"] = time.perf_counter() - t0
     metrics = {**labels(cfg, data), **extra, **res}
     timing["environment"] = environment_info(device)

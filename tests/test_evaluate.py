@@ -106,3 +106,19 @@ def test_trained_super_resolution_method(tmp_path, data):
 
     m = train(compose_cfg(SR, out_dir=tmp_path), data=data, build_method=lambda cfg, d: Learned())
     assert m["epochs_trained"] == 2 and m["total_params"] == 1
+
+
+def test_qualitative_npz_written_by_evaluate_model(tmp_path):
+    """evaluate_model(out=...) leaves test mesh 0's prediction/target in metres for the report."""
+    import numpy as np
+
+    from benchmarks.evaluate import write_qualitative
+    from benchmarks.report import load_qualitative
+
+    pred = np.random.default_rng(0).normal(size=(10, 3))
+    write_qualitative(tmp_path / "qualitative.npz", pred, pred + 0.001, np.array([[0, 1, 2]]), 1000)
+    q = load_qualitative(tmp_path / "qualitative.npz")
+    assert q is not None
+    assert np.allclose(q["pred"], pred, atol=1e-6) and int(q["points"]) == 1000
+    err_mm = np.linalg.norm(q["pred"] - q["target"], axis=1) * 1000
+    assert np.allclose(err_mm, np.sqrt(3), atol=1e-3)
