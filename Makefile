@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: install test reproduce clean
+.PHONY: install test reproduce clean perf
 
 $(STAMP): requirements.lock pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
@@ -17,12 +17,14 @@ install: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q tests
 
-reproduce: $(STAMP)
-	$(BIN)/python -m data_pipelines.prepare dataset=synth_face
-	$(BIN)/python -m data_pipelines.prepare dataset=synth_body
+# The main job: the whole DVC pipeline (data → 14 training runs → results/) on the quick profile.
+reproduce: pipeline
+
+perf: $(STAMP)  ## performance suite → results/perf.{json,md}
+	$(BIN)/python -m benchmarks.perf
 
 clean:
-	rm -rf $(VENV) data/prepared
+	rm -rf $(VENV) data runs
 
 # DVC pipeline (dvc.yaml). Its commands call `python`, so the venv goes first on PATH.
 .PHONY: params pipeline report
