@@ -77,9 +77,9 @@ class MeshMethod(nn.Module):
         return self.decoder_parameters() if kind == "decoder" else self.total_parameters()
 
     def no_weight_decay(self) -> list[str]:
-        """Per-vertex mixing matrices/coefficients and their bases: no weight decay (SPEC §5; the
-        reference code exempts its ``adjweight`` parameters)."""
-        return [n for n, _ in self.named_parameters() if "adjweight" in n or n.endswith(".bases")]
+        """Per-vertex mixing matrices (LSA-Conv) and per-vertex coefficients (LSA-small): no weight
+        decay (SPEC §5; the reference code exempts exactly its ``adjweight`` parameters)."""
+        return [n for n, _ in self.named_parameters() if n.split(".")[-1] == "adjweight"]
 
     # -- batch checks ----------------------------------------------------------------------------
     def check_x(self, batch: dict) -> torch.Tensor:
