@@ -23,6 +23,7 @@ from benchmarks.rundata import RunData, build_context, load_run_data
 from benchmarks.runtime import (
     config_diff,
     config_for_fingerprint,
+    ensure_writable_dir,
     fingerprint,
     load_checkpoint,
     seed_everything,
@@ -268,6 +269,7 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
     """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
     out = out_dir(cfg)
+    ensure_writable_dir(out)
     attach_log_file(out / "evaluate.log")
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))

@@ -126,6 +126,25 @@ def config_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
     return out
 
 
+def ensure_writable_dir(path: str | os.PathLike, what: str = "results folder") -> Path:
+    """Create ``path`` (parents too) and prove it writable with a probe file; ``UserError`` if not.
+
+    (A permission check such as ``os.access`` is not enough: it says yes to root on read-only mounts.)
+    """
+    import tempfile
+
+    path = Path(path)
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(prefix=".write-test-", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise UserError(f"{path}: {what} is not writable ({exc.strerror or exc}); "
+                        "choose another hydra.run.dir / out_dir (or --out)") from None
+    return path
+
+
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> None:
     """``torch.save`` atomically (temporary sibling + rename)."""
     with atomic_path(path) as tmp:

@@ -48,6 +48,7 @@ from benchmarks.rundata import RunData, load_run_data
 from benchmarks.runtime import (
     config_diff,
     config_for_fingerprint,
+    ensure_writable_dir,
     environment_info,
     fingerprint,
     load_checkpoint,
@@ -130,7 +131,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     if cfg.get("seeds"):
         return train_seeds(cfg, data, build_method)
     out = out_dir(cfg)
-    out.mkdir(parents=True, exist_ok=True)
+    ensure_writable_dir(out)
     attach_log_file(out / "train.log")
     _check_run_dir(out, cfg)
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
