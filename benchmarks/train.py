@@ -131,6 +131,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     if cfg.get("seeds"):
         return train_seeds(cfg, data, build_method)
     out = out_dir(cfg)
+    check_precision(cfg.train.get("precision", "fp32"))   # before anything is written
     ensure_writable_dir(out)
     attach_log_file(out / "train.log")
     _check_run_dir(out, cfg)
