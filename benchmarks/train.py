@@ -141,7 +141,8 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     seed_everything(int(cfg.seed))
     model, ctx = build_model(cfg, data, build_method)
     model = model.to(device)
-    _write_run_json(out, cfg, "running")
+    if not is_trainable(model):
+        _write_run_json(out, cfg, "running")     # trainable: _fit writes it once a checkpoint to resume is read
 
     info: dict[str, Any] = {}
     extra: dict[str, Any] = {}
@@ -213,6 +214,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
                 "raise train.epochs or use another hydra.run.dir"
             )
         log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
+    _write_run_json(out, cfg, "running")
 
     progress = progress_enabled(cfg)
     stop_after = tc.get("stop_after_epoch")
