@@ -1,0 +1,625 @@
+"""Performance suite (issue 5): throughput of every stage, each beside a reference measured in the
+same process.
+
+    python -m benchmarks.perf [--size full] [--batch 64] [--train-steps 2] [--out results]
+
+Writes ``<out>/perf.json`` and ``<out>/perf.md`` and prints the JSON path as the last line of
+stdout. On 2 CPU cores the default run takes about 10–14 minutes (a fixed number of batches, not
+epochs). Measured, in this order:
+
+* ``gemm_gflops`` — torch fp32 dense matmul rate at the MLP decoders' shape (batch·V × 256 @
+  256 × 256): the ceiling every MLP figure is compared with (also re-measured beside each method:
+  ``gemm_gflops_local``, and in bf16: ``gemm_gflops_bf16``);
+* per method (``sis``, ``tdeform``, ``lsa_small``, ``feastnet``, ``sis_local``) at the dataset's
+  ``size`` (``full``: the COMA-sized synth_face template, its sphere map and hierarchy built here,
+  batches of real generator meshes): training-step throughput (forward + backward + Adam, exactly
+  ``benchmarks.train``'s step through ``benchmarks.fastpath.forward_loss``) for every
+  ``train.precision`` measured, interleaved step by step; ``gemm_fraction`` = 6 · decoder_params ·
+  points · samples_per_s / (gemm_gflops · 1e9) (MLP decoders); ``matmul_fraction`` — the same with
+  the matmul FLOPs actually executed (``torch.utils.flop_counter``); and ``test_set_inference_s``
+  (fp32, no_grad, batches of 64: median per-batch time × test-set size / 64);
+* ``sphere_map`` — ``data_pipelines.spherical.spherical_map`` seconds on closed ellipsoids of ~1k,
+  5k, 20k, 50k vertices and the fitted growth exponent;
+* ``point_location_queries_per_s`` — ``data_pipelines.sampling.locate`` with 10^5 queries in the
+  spherical Delaunay triangulation of 1,000 points;
+* ``loader`` — a fake full-size prepared ``train.npy`` (written with ``open_memmap``) iterated in a
+  fresh subprocess exactly as training reads it (memory-mapped, shuffled batches, BatchMaker):
+  peak RSS / array size and batches/s delivered, against the batches/s SIS training consumes.
+
+Timing numbers on a shared machine are noisy: compare only figures of one run (ratios), never
+absolute thresholds.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import platform
+import resource
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+import torch
+
+from data_pipelines.errors import UserError, report_user_errors
+from data_pipelines.mesh_io import atomic_path, save_json
+
+REPO = Path(__file__).resolve().parents[1]
+CONF = REPO / "conf"
+METHODS = ("sis", "tdeform", "lsa_small", "feastnet", "sis_local")
+MLP_METHODS = ("sis", "tdeform", "sis_local")
+SR_METHODS = ("sis_local", "sis_wo_fusion", "bci")
+
+
+def log(msg: str) -> None:
+    print(f"[perf {time.strftime('%H:%M:%S')}] {msg}", file=sys.stderr, flush=True)
+
+
+# ------------------------------------------------------------------------------------ gemm
+
+
+def gemm_gflops(rows: int = 64 * 5023, k: int = 256, n: int = 256, dtype: torch.dtype = torch.float32,
+                repeats: int = 5, warmup: int = 1, seed: int = 0) -> float:
+    """Median GFLOP/s of ``(rows × k) @ (k × n)`` (2·rows·k·n flops per product)."""
+    g = torch.Generator().manual_seed(seed)
+    a = torch.randn(rows, k, generator=g).to(dtype)
+    b = torch.randn(k, n, generator=g).to(dtype)
+    out = torch.empty(rows, n, dtype=dtype)
+    for _ in range(warmup):
+        torch.matmul(a, b, out=out)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        torch.matmul(a, b, out=out)
+        times.append(time.perf_counter() - t0)
+    return 2.0 * rows * k * n / statistics.median(times) / 1e9
+
+
+# ------------------------------------------------------------------------------------ data
+
+
+def compose(overrides: Sequence[str] = ()):
+    from hydra import compose as hcompose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(CONF), version_base=None):
+        return hcompose("config", overrides=list(overrides))
+
+
+def template_data(dataset: str = "synth_face", size: str = "full", seed: int = 0, n_frames: int = 96):
+    """(RunData, generator, n_test): the procedural template at ``size`` with its sphere map and
+    hierarchy built here, stats from ``n_frames`` generator meshes, splits holding those meshes
+    (train = all of them; val/test = the first 16) and the test-set size of the prepared dataset."""
+    from benchmarks.rundata import NOMINAL_VERTICES, RunData
+    from data_pipelines.hierarchy import build_hierarchy
+    from data_pipelines.parameterize import parameterize
+    from data_pipelines.splits import runs_test
+    from data_pipelines.synthetic import generate
+
+    t0 = time.perf_counter()
+    gen = generate(dataset, size, seed)
+    V = np.array(gen.template_V, dtype=np.float64)
+    F = np.array(gen.F, dtype=np.int64)
+    p = parameterize(V, F, gen.labels, gen.part_names or None)
+    h = build_hierarchy(V, F)
+    ids = np.linspace(0, len(gen) - 1, n_frames).round().astype(np.int64)
+    X = gen.frames(ids)
+    mean = X.mean(0).astype(np.float32)
+    std = X.std(0).astype(np.float32)
+    std[std == 0] = 1
+    n_test = int(runs_test(gen.frame_sequence, gen.frame_index, seed).sum())
+    family = "body" if "body" in dataset else "face"
+    data = RunData(name=dataset, template_V=V, F=F, splits={"train": X, "val": X[:16], "test": X[:16]},
+                   mean=mean, std=std, part=p.part, sphere=p.sphere, theta_phi=p.theta_phi, hierarchy=h,
+                   labels=gen.labels, nominal_vertices=NOMINAL_VERTICES[family], synthetic=False)
+    log(f"{dataset}-{size}: {len(V)} vertices, {len(p.quality)} parts, hierarchy {h.vertices}, "
+        f"{len(gen)} meshes ({n_test} test) in {time.perf_counter() - t0:.1f} s")
+    return data, gen, n_test
+
+
+def method_cfg(method: str, dataset: str = "synth_face", size: str = "full", budget_scale: float | None = None):
+    task = "super_resolution" if method in SR_METHODS else "reconstruction"
+    ov = [f"dataset={dataset}", f"dataset.size={size}", "profile=paper", f"method={method}", f"task={task}"]
+    if budget_scale is not None:
+        ov.append(f"params.budget_scale={budget_scale}")
+    return compose(ov)
+
+
+# ------------------------------------------------------------------------------------ methods
+
+
+def _median(xs: Sequence[float]) -> float:
+    return float(statistics.median(xs))
+
+
+def count_matmul_flops(fn: Callable[[], Any]) -> int:
+    """Matmul-class FLOPs executed by ``fn()`` (torch.utils.flop_counter; forward and backward)."""
+    from torch.utils.flop_counter import FlopCounterMode
+
+    with FlopCounterMode(display=False) as fc:
+        fn()
+    return int(fc.get_total_flops())
+
+
+def query_points(model, batch: dict) -> int:
+    """Decoded points per sample (template vertices; SR: the queries)."""
+    if "sr" in batch:
+        return int(batch["sr"].query_ids.shape[0])
+    return int(batch["x"].shape[1])
+
+
+def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps: int = 2,
+                   infer_batches: int = 2, precisions: Sequence[str] = ("fp32", "bf16"), n_test: int | None = None,
+                   gemm_ref: float | None = None, warmup_batch: int = 8, seed: int = 0,
+                   local_gemm: bool = True) -> dict[str, Any]:
+    """Training-step and inference throughput of one method (see the module docstring)."""
+    from benchmarks.batches import BatchMaker, actual_points
+    from benchmarks.evaluate import build_model, param_counts
+    from benchmarks.fastpath import check_precision, forward_loss
+    from benchmarks.train import make_loss, param_groups
+
+    precisions = [check_precision(p) for p in precisions]
+    device = torch.device("cpu")
+    torch.manual_seed(seed)
+    model, _ = build_model(cfg, data)
+    model = model.to(device)
+    counts = param_counts(model)
+    bm = BatchMaker(data, cfg, device)
+    n_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
+    X = np.asarray(data.splits["train"])
+    rng = np.random.default_rng(seed)
+
+    def batch_of(n: int, key: int) -> dict:
+        idx = rng.choice(len(X), size=n, replace=n > len(X))
+        return bm.make(X[idx], np.random.default_rng([seed, key]) if bm.sr else None, n_pts)
+
+    big, small = batch_of(batch_size, 1), batch_of(min(warmup_batch, batch_size), 2)
+    loss_fn = make_loss(cfg, data, device)
+    opt = torch.optim.Adam(param_groups(model, float(cfg.train.weight_decay)), lr=float(cfg.train.lr))
+
+    def step(batch, precision):
+        _, loss = forward_loss(model, batch, loss_fn, precision, device)
+        if not torch.isfinite(loss):
+            raise RuntimeError(f"{method}: non-finite loss in the perf step")
+        opt.zero_grad(set_to_none=True)
+        loss.backward()
+        opt.step()
+
+    out: dict[str, Any] = {"decoder_params": counts["decoder_params"], "total_params": counts["total_params"],
+                           "points": query_points(model, big), "batch_size": batch_size,
+                           "train_steps_timed": train_steps, "task": str(cfg.task.name)}
+    if local_gemm:
+        out["gemm_gflops_local"] = gemm_gflops(repeats=3)
+    # matmul FLOPs actually executed per sample (forward + backward), counted on a small batch
+    model.train()
+    flops = count_matmul_flops(lambda: step(small, "fp32"))
+    out["matmul_gflop_per_sample"] = flops / small["x"].shape[0] / 1e9
+    model.train()
+    model.zero_grad(set_to_none=True)
+    for p in precisions:
+        step(small, p)                      # warm-up (allocations, Adam state, autocast caches)
+    times: dict[str, list[float]] = {p: [] for p in precisions}
+    for _ in range(train_steps):            # interleaved: every precision sees the same machine load
+        for p in precisions:
+            t0 = time.perf_counter()
+            step(big, p)
+            times[p].append(time.perf_counter() - t0)
+    sps = {p: batch_size / _median(times[p]) for p in precisions}
+    best = max(precisions, key=lambda p: sps[p])
+    out["step_s"] = {p: [round(t, 4) for t in times[p]] for p in precisions}
+    for p in precisions:
+        out[f"samples_per_s_{p}"] = sps[p]
+    out["samples_per_s"] = sps[best]
+    out["dtype"] = "bfloat16" if best == "bf16" else "float32"
+    out["precision"] = best
+    ref = gemm_ref or out.get("gemm_gflops_local")
+    mlp = method in MLP_METHODS
+    for p in precisions:
+        if mlp and ref:
+            out[f"gemm_fraction_{p}"] = 6.0 * out["decoder_params"] * out["points"] * sps[p] / (ref * 1e9)
+        out[f"matmul_fraction_{p}"] = out["matmul_gflop_per_sample"] * sps[p] / ref if ref else None
+    out["gemm_fraction"] = out.get(f"gemm_fraction_{best}") if mlp else None
+    out["matmul_fraction"] = out[f"matmul_fraction_{best}"]
+    if mlp and out.get("gemm_gflops_local"):
+        out["gemm_fraction_local"] = 6.0 * out["decoder_params"] * out["points"] * sps[best] / (out["gemm_gflops_local"] * 1e9)
+    # inference, fp32, no_grad (Table I's time column; benchmarks.timing's protocol on fewer batches)
+    model.eval()
+    with torch.no_grad():
+        model(small)
+        inf = []
+        for _ in range(infer_batches):
+            t0 = time.perf_counter()
+            model(big)
+            inf.append(time.perf_counter() - t0)
+    per_batch = _median(inf)
+    out["inference_batch_s"] = [round(t, 4) for t in inf]
+    if n_test:
+        out["n_test"] = int(n_test)
+        out["test_set_inference_s"] = per_batch * n_test / batch_size
+    return out
+
+
+def bf16_deviation(model, batch: dict) -> dict[str, float]:
+    """fp32 vs bf16-autocast forward of the same model and batch: error relative to the output's std."""
+    from benchmarks.fastpath import autocast
+
+    with torch.no_grad():
+        ref = model(batch).double()
+        with autocast("bf16"):
+            low = model(batch).double()
+    scale = float(ref.std())
+    d = (low - ref).abs()
+    return {"max_abs_over_std": float(d.max()) / scale, "mean_abs_over_std": float(d.mean()) / scale}
+
+
+# ------------------------------------------------------------------------------------ geometry
+
+
+def fibonacci_sphere(n: int) -> np.ndarray:
+    i = np.arange(n) + 0.5
+    z = 1 - 2 * i / n
+    r = np.sqrt(1 - z * z)
+    phi = np.pi * (1 + 5 ** 0.5) * i
+    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
+
+
+def ellipsoid(n: int, radii=(0.10, 0.08, 0.06)) -> tuple[np.ndarray, np.ndarray]:
+    """Closed, outward-oriented ellipsoid with ``n`` vertices (convex hull of a Fibonacci sphere)."""
+    from data_pipelines.sampling import hull_triangulation
+
+    S = fibonacci_sphere(n)
+    F = hull_triangulation(S)
+    return S * np.asarray(radii), F
+
+
+def measure_sphere_map(sizes: Sequence[int] = (1000, 5000, 20000, 50000)) -> tuple[list[dict], float | None]:
+    from data_pipelines.spherical import map_quality, spherical_map
+
+    rows = []
+    for n in sizes:
+        V, F = ellipsoid(int(n))
+        m = spherical_map(V, F)
+        q = map_quality(V, F, m.sphere)
+        rows.append({"vertices": int(len(V)), "faces": int(len(F)), "seconds": float(m.seconds), "method": m.method,
+                     "flips": int(q["flips"])})
+        log(f"sphere map {len(V)} vertices: {m.seconds:.2f} s ({m.method})")
+    return rows, growth_exponent([r["vertices"] for r in rows], [r["seconds"] for r in rows])
+
+
+def growth_exponent(n: Sequence[float], seconds: Sequence[float]) -> float | None:
+    """Least-squares slope of log(seconds) against log(n)."""
+    if len(n) < 2:
+        return None
+    return float(np.polyfit(np.log(np.asarray(n, float)), np.log(np.asarray(seconds, float)), 1)[0])
+
+
+def measure_point_location(n_points: int = 1000, n_queries: int = 100_000, repeats: int = 3, seed: int = 0) -> dict:
+    from data_pipelines.sampling import hull_triangulation, locate
+
+    rng = np.random.default_rng(seed)
+    P = rng.standard_normal((n_points, 3))
+    P /= np.linalg.norm(P, axis=1, keepdims=True)
+    F = hull_triangulation(P)
+    Q = rng.standard_normal((n_queries, 3))
+    Q /= np.linalg.norm(Q, axis=1, keepdims=True)
+    locate(P, F, Q[:1000])
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fid, bary = locate(P, F, Q)
+        times.append(time.perf_counter() - t0)
+    if not (np.all(bary >= -1e-9) and np.allclose(bary.sum(1), 1.0)):
+        raise RuntimeError("point location returned weights outside the triangle")
+    return {"points": n_points, "faces": int(len(F)), "queries": n_queries, "seconds": _median(times),
+            "queries_per_s": n_queries / _median(times)}
+
+
+# ------------------------------------------------------------------------------------ loader
+
+
+def write_fake_split(path: Path, n: int, template_V: np.ndarray, chunk: int = 512) -> int:
+    """A prepared-format (n, V, 3) float32 ``.npy`` written chunk by chunk with ``open_memmap``."""
+    V = np.asarray(template_V, dtype=np.float32)
+    arr = np.lib.format.open_memmap(path, mode="w+", dtype="<f4", shape=(n, len(V), 3))
+    for a in range(0, n, chunk):
+        k = min(chunk, n - a)
+        s = (1.0 + 0.01 * np.sin(np.arange(a, a + k, dtype=np.float32)))[:, None, None]
+        arr[a:a + k] = V[None] * s
+    arr.flush()
+    nbytes = int(arr.nbytes)
+    del arr
+    return nbytes
+
+
+def loader_child(npy: str, batch_size: int = 64, max_batches: int | None = None, seed: int = 0) -> dict:
+    """Iterate ``npy`` as ``benchmarks.train`` does (memmap, shuffled batches, BatchMaker); runs in a
+    fresh process so that ``ru_maxrss`` is this loop's peak."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.batches import BatchMaker
+    from benchmarks.rundata import RunData
+
+    X = np.load(npy, mmap_mode="r")
+    N, V = X.shape[:2]
+    zeros = np.zeros((V, 3), np.float32)
+    data = RunData(name="loader", template_V=np.zeros((V, 3)), F=np.zeros((1, 3), np.int64), splits={"train": X},
+                   mean=zeros, std=zeros + 1, part=np.zeros(V, np.int64), sphere=np.zeros((V, 3)),
+                   theta_phi=np.zeros((V, 2)))
+    cfg = OmegaConf.create({"task": {"name": "reconstruction", "normalize": True}})
+    bm = BatchMaker(data, cfg, torch.device("cpu"))
+    base = _rss_now()
+    perm = np.random.default_rng([seed, 0]).permutation(N)
+    steps = math.ceil(N / batch_size) if max_batches is None else min(max_batches, math.ceil(N / batch_size))
+    check = 0.0
+    t0 = time.perf_counter()
+    for s in range(steps):
+        idx = perm[s * batch_size:(s + 1) * batch_size]
+        b = bm.make(np.asarray(X[idx]))
+        check += float(b["x"][0, 0, 0])
+    dt = time.perf_counter() - t0
+    peak = _peak_rss()
+    return {"batches": steps, "seconds": dt, "batches_per_s": steps / dt, "peak_rss_bytes": int(peak),
+            "baseline_rss_bytes": int(base), "array_bytes": int(X.nbytes), "checksum": check}
+
+
+def _status_kb(field: str) -> int | None:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith(field + ":"):
+                return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return None
+
+
+def _peak_rss() -> int:
+    """Peak RSS of this process image: VmHWM (``ru_maxrss`` would include the parent's peak before exec)."""
+    hwm = _status_kb("VmHWM")
+    return hwm if hwm is not None else resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def _rss_now() -> int:
+    try:
+        with open("/proc/self/statm") as fh:
+            return int(fh.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+    except OSError:
+        return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+
+
+def measure_loader(template_V: np.ndarray, n_meshes: int, batch_size: int = 64, max_batches: int | None = None,
+                   tmp_root: str | None = None) -> dict:
+    with tempfile.TemporaryDirectory(prefix="sisbench-perf-", dir=tmp_root) as tmp:
+        path = Path(tmp) / "train.npy"
+        t0 = time.perf_counter()
+        nbytes = write_fake_split(path, n_meshes, template_V)
+        log(f"loader: wrote {n_meshes} × {len(template_V)} × 3 float32 ({nbytes / 2**30:.2f} GiB) in "
+            f"{time.perf_counter() - t0:.1f} s")
+        cmd = [sys.executable, "-m", "benchmarks.perf", "--loader-child", str(path), "--batch", str(batch_size)]
+        if max_batches:
+            cmd += ["--loader-batches", str(max_batches)]
+        env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+        r = subprocess.run(cmd, capture_output=True, text=True, cwd=REPO, env=env, timeout=900)
+        if r.returncode != 0:
+            raise RuntimeError(f"loader child failed: {r.stderr[-2000:]}")
+        res = json.loads(r.stdout.strip().splitlines()[-1])
+    res["meshes"] = int(n_meshes)
+    res["peak_rss_ratio"] = res["peak_rss_bytes"] / res["array_bytes"]
+    res["peak_rss_over_baseline_ratio"] = (res["peak_rss_bytes"] - res["baseline_rss_bytes"]) / res["array_bytes"]
+    return res
+
+
+# ------------------------------------------------------------------------------------ suite
+
+
+def environment() -> dict[str, Any]:
+    flags = ""
+    try:
+        flags = next((line for line in Path("/proc/cpuinfo").read_text().splitlines() if line.startswith("flags")), "")
+    except OSError:
+        pass
+    return {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
+            "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(), "machine": platform.machine(),
+            "amx_bf16": "amx_bf16" in flags, "avx512_bf16": "avx512_bf16" in flags,
+            "mkldnn_bf16": bool(getattr(torch.backends.mkldnn, "is_available", lambda: False)())}
+
+
+def run_suite(args) -> dict[str, Any]:
+    t_start = time.perf_counter()
+    res: dict[str, Any] = {"environment": environment(), "settings": {
+        "dataset": args.dataset, "size": args.size, "batch_size": args.batch, "train_steps": args.train_steps,
+        "conv_train_steps": args.conv_train_steps,
+        "infer_batches": args.infer_batches, "methods": list(args.methods), "precisions": list(args.precisions)}}
+    V_full = 5023 if args.size == "full" else None
+    log("gemm ceiling")
+    data, gen, n_test = template_data(args.dataset, args.size, n_frames=args.frames)
+    rows = args.batch * (V_full or data.n_vertices)
+    res["gemm_shape"] = [rows, 256, 256]
+    res["gemm_gflops"] = gemm_gflops(rows)
+    res["gemm_gflops_bf16"] = gemm_gflops(rows, dtype=torch.bfloat16)
+    log(f"gemm fp32 {res['gemm_gflops']:.1f} GFLOP/s, bf16 {res['gemm_gflops_bf16']:.1f} GFLOP/s")
+    res["n_test"] = n_test
+    res["methods"] = {}
+    for m in args.methods:
+        t0 = time.perf_counter()
+        cfg = method_cfg(m, args.dataset, args.size, args.budget_scale)
+        mlp = m in MLP_METHODS
+        precisions = args.precisions if (mlp or args.all_precisions) else ["fp32"]
+        steps = args.train_steps if mlp else (args.conv_train_steps or args.train_steps)
+        r = measure_method(m, data, cfg, batch_size=args.batch, train_steps=steps,
+                           infer_batches=args.infer_batches, precisions=precisions, n_test=n_test,
+                           gemm_ref=res["gemm_gflops"])
+        r["seconds"] = time.perf_counter() - t0
+        res["methods"][m] = r
+        log(f"{m}: {r['samples_per_s']:.2f} samples/s ({r['precision']}), gemm_fraction {r.get('gemm_fraction')}, "
+            f"inference {r.get('test_set_inference_s', 0):.1f} s ({r['seconds']:.0f} s)")
+    if args.deviation:
+        cfg = method_cfg("sis", args.dataset, args.size, args.budget_scale)
+        from benchmarks.batches import BatchMaker
+        from benchmarks.evaluate import build_model
+
+        res["bf16_deviation"] = {}
+        for m in [x for x in ("sis", "tdeform") if x in args.methods]:
+            cfg = method_cfg(m, args.dataset, args.size, args.budget_scale)
+            torch.manual_seed(0)
+            model, _ = build_model(cfg, data)
+            b = BatchMaker(data, cfg, torch.device("cpu")).make(np.asarray(data.splits["train"][:8]))
+            res["bf16_deviation"][m] = bf16_deviation(model.eval(), b)
+    log("sphere maps")
+    res["sphere_map"], res["sphere_map_exponent"] = measure_sphere_map(args.sphere_sizes)
+    log("point location")
+    res["point_location"] = measure_point_location(n_queries=args.queries)
+    res["point_location_queries_per_s"] = res["point_location"]["queries_per_s"]
+    log("loader")
+    n_train = args.loader_meshes or int(round(0.9 * len(gen))) - 100
+    res["loader"] = measure_loader(data.template_V, n_train, args.batch, args.loader_batches)
+    if "sis" in res["methods"]:
+        consumed = res["methods"]["sis"]["samples_per_s"] / args.batch
+        res["loader"]["consumed_batches_per_s"] = consumed
+        res["loader"]["delivered_over_consumed"] = res["loader"]["batches_per_s"] / consumed
+    res["seconds"] = time.perf_counter() - t_start
+    return res
+
+
+# ------------------------------------------------------------------------------------ report
+
+
+def _f(x, fmt="{:.3g}"):
+    return "–" if x is None else fmt.format(x)
+
+
+def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -> str:
+    env, st = res["environment"], res["settings"]
+    L = ["# Performance (benchmarks.perf)", "",
+         f"`python -m benchmarks.perf` — {st['dataset']}-{st['size']}, batch {st['batch_size']}, "
+         f"{st['train_steps']} timed training steps per precision for the MLP methods ({st.get('conv_train_steps')} for the mesh-convolution ones), interleaved, after a warm-up step on a batch of 8 (median reported), "
+         f"{st['infer_batches']} timed inference batches; torch {env['torch']}, {env['threads']} threads on "
+         f"{env['cpu_count']} CPUs (AMX-BF16: {env['amx_bf16']}). Whole run: {res['seconds'] / 60:.1f} min.",
+         "", "Every figure below was measured in the same process as its reference; the machine is shared and "
+         "noisy, so compare ratios within this file, not with other runs.", "",
+         f"**GEMM ceiling** (fp32 `{res['gemm_shape'][0]} × 256 @ 256 × 256`): **{res['gemm_gflops']:.1f} GFLOP/s** "
+         f"(bf16: {res['gemm_gflops_bf16']:.1f} GFLOP/s).", "",
+         "## Training step (forward + backward + Adam), per method", "",
+         "`gemm_fraction` = 6 · decoder_params · points · samples/s / GEMM ceiling (MLP decoders; it counts every "
+         "decoder parameter for every point, so it over-counts SIS, whose points each go through one part's MLP, "
+         "and both SIS and TDeform, whose latent is projected once per mesh); `matmul_fraction` uses the matmul "
+         "FLOPs actually executed (torch.utils.flop_counter), so it is comparable across methods.", "",
+         "| method | decoder params | points | samples/s fp32 (before) | samples/s bf16 (after) | speed-up | "
+         "gemm_fraction fp32 → bf16 | matmul_fraction fp32 → bf16 | GFLOP/sample | test-set inference (s, fp32) |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for m, r in res["methods"].items():
+        f32, b16 = r.get("samples_per_s_fp32"), r.get("samples_per_s_bf16")
+        sp = (b16 / f32) if (f32 and b16) else None
+        L.append(f"| {m} | {r['decoder_params']:,} | {r['points']:,} | {_f(f32)} | {_f(b16)} | {_f(sp, '{:.2f}×')} | "
+                 f"{_f(r.get('gemm_fraction_fp32'), '{:.2f}')} → {_f(r.get('gemm_fraction_bf16'), '{:.2f}')} | "
+                 f"{_f(r.get('matmul_fraction_fp32'), '{:.2f}')} → {_f(r.get('matmul_fraction_bf16'), '{:.2f}')} | "
+                 f"{r['matmul_gflop_per_sample']:.2f} | {_f(r.get('test_set_inference_s'), '{:.1f}')} |")
+    L += ["", f"Test set: {res.get('n_test')} meshes (the prepared {st['dataset']}-{st['size']} split), inference "
+          "time = median per-batch time × n_test / batch (fp32, no_grad, as `benchmarks.evaluate`).",
+          "Mesh-convolution methods (lsa_small, feastnet) are measured in fp32 only: their cost is gathers, "
+          "per-vertex K×K mixing and sparse up/down-sampling, not dense matmuls, so `gemm_fraction` does not "
+          "apply (–) and their `matmul_fraction` is low by construction.", ""]
+    if res.get("bf16_deviation"):
+        L += ["bf16 autocast vs fp32, same weights and batch (forward, |Δ| / std of the output): " + "; ".join(
+            f"{m}: max {d['max_abs_over_std']:.2e}, mean {d['mean_abs_over_std']:.2e}" for m, d in res["bf16_deviation"].items())
+            + " (tests/test_perf.py asserts mean < 1e-2, max < 6e-2).", ""]
+    L += ["## Sphere map (closed ellipsoids)", "", "| vertices | seconds | method |", "|---:|---:|---|"]
+    for r in res["sphere_map"]:
+        L.append(f"| {r['vertices']:,} | {r['seconds']:.2f} | {r['method']} |")
+    L += ["", f"Fitted growth: seconds ∝ n^{_f(res['sphere_map_exponent'], '{:.2f}')}.", "",
+          "## Point location", "",
+          f"{res['point_location']['queries']:,} queries in the spherical Delaunay triangulation of "
+          f"{res['point_location']['points']:,} points ({res['point_location']['faces']:,} faces): "
+          f"**{res['point_location_queries_per_s']:,.0f} queries/s**.", "",
+          "## Data loading", ""]
+    ld = res["loader"]
+    L += [f"Fake full-size prepared `train.npy` ({ld['meshes']:,} meshes, {ld['array_bytes'] / 2**30:.2f} GiB) iterated "
+          f"memory-mapped in shuffled batches through BatchMaker, in a fresh process: peak RSS "
+          f"{ld['peak_rss_bytes'] / 2**30:.2f} GiB = **{ld['peak_rss_ratio']:.2f} × the array** (baseline after imports "
+          f"{ld['baseline_rss_bytes'] / 2**30:.2f} GiB; the rest is file-backed pages of the memmap, which the kernel can "
+          f"drop); {ld['batches']} batches at **{ld['batches_per_s']:.1f} batches/s** delivered"
+          + (f" vs {ld['consumed_batches_per_s']:.3f} batches/s consumed by SIS training "
+             f"({ld['delivered_over_consumed']:.0f}× headroom)." if "consumed_batches_per_s" in ld else "."), ""]
+    L += OPTIMISATION_NOTES
+    return "\n".join(L) + "\n"
+
+
+OPTIMISATION_NOTES = [
+    "## Optimisations (before → after, figures above)", "",
+    "1. **bf16 autocast for training** (`train.precision: bf16`, `benchmarks/fastpath.py`): matmuls in bfloat16 "
+    "with fp32 accumulation (AMX-BF16), parameters / Adam state / loss in fp32; evaluation stays fp32. Before = "
+    "`fp32` column, after = `bf16` column, measured step by step interleaved in this run. Tolerance "
+    "(tests/test_perf.py): forward output within mean 1e-2 / max 6e-2 of the output's std of fp32, and a short "
+    "training run reaches a loss within 10 % of fp32's.",
+    "2. **GroupedMLP keeps the activation dtype** (methods/blocks/mlp.py): the fp32 bias / skip tensors were added "
+    "to bf16 activations, which promoted every hidden layer back to fp32 (GELU and its backward in fp32 plus a "
+    "cast per layer). Measured on tdeform, batch 16, interleaved: fp32 7.9 s/step, bf16 before the fix 5.5 s, "
+    "after 4.4 s. No change in fp32.",
+    "3. Already in place before this issue (methods engineer): parts of equal shape batched into one `bmm` "
+    "(GroupedMLP), the latent's share of the first and skip layers computed once per mesh, not per point.",
+    "4. **Rejected: `torch.compile`** (inductor, CPU): compiling one tdeform training step took ~150 s on 2 cores "
+    "and the compiled fp32 step was slower than eager (12.2 s vs 8.0 s at batch 16; bf16 compiled ≈ bf16 eager), "
+    "so `train.compile` was not added.",
+    "",
+]
+
+
+def write_outputs(res: dict[str, Any], out_dir: Path) -> Path:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    jpath = out_dir / "perf.json"
+    save_json(jpath, res)
+    with atomic_path(out_dir / "perf.md") as tmp:
+        tmp.write_text(render_markdown(res))
+    return jpath
+
+
+def parse_args(argv=None):
+    ap = argparse.ArgumentParser(prog="python -m benchmarks.perf", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--out", default=str(REPO / "results"), help="output folder (perf.json, perf.md)")
+    ap.add_argument("--dataset", default="synth_face")
+    ap.add_argument("--size", default="full", choices=("tiny", "small", "full"))
+    ap.add_argument("--batch", type=int, default=64)
+    ap.add_argument("--train-steps", type=int, default=3, help="timed training steps per precision (MLP methods)")
+    ap.add_argument("--conv-train-steps", type=int, default=2, help="timed training steps (mesh-convolution methods)")
+    ap.add_argument("--infer-batches", type=int, default=2)
+    ap.add_argument("--methods", type=lambda s: s.split(","), default=list(METHODS))
+    ap.add_argument("--precisions", type=lambda s: s.split(","), default=["fp32", "bf16"])
+    ap.add_argument("--all-precisions", action="store_true", help="also bf16 for the mesh-convolution methods")
+    ap.add_argument("--budget-scale", type=float, default=None, help="params.budget_scale (default: paper budget)")
+    ap.add_argument("--frames", type=int, default=96, help="generator meshes used for stats and batches")
+    ap.add_argument("--sphere-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1000, 5000, 20000, 50000])
+    ap.add_argument("--queries", type=int, default=100_000)
+    ap.add_argument("--loader-meshes", type=int, default=None, help="default: the full training split's size")
+    ap.add_argument("--loader-batches", type=int, default=None, help="default: one whole epoch")
+    ap.add_argument("--no-deviation", dest="deviation", action="store_false")
+    ap.add_argument("--loader-child", default=None, help=argparse.SUPPRESS)
+    return ap.parse_args(argv)
+
+
+@report_user_errors
+def main(argv=None) -> None:
+    args = parse_args(argv)
+    if args.loader_child:
+        print(json.dumps(loader_child(args.loader_child, args.batch, args.loader_batches)))
+        return
+    unknown = [m for m in args.methods if not (CONF / "method" / f"{m}.yaml").is_file()]
+    if unknown:
+        raise UserError(f"--methods: unknown method(s) {', '.join(unknown)} (no conf/method/<name>.yaml)")
+    from benchmarks.runtime import ensure_writable_dir
+
+    out = ensure_writable_dir(Path(args.out), "--out folder")   # before a 10-minute run, not after
+    res = run_suite(args)
+    path = write_outputs(res, out)
+    log(f"wrote {path} and {out / 'perf.md'} ({res['seconds'] / 60:.1f} min)")
+    print(path)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,348 @@
+"""Bad-input catalogue (tests/bad_inputs.md): every malformed input is refused with one clear line.
+
+Each case calls an entry function in-process and asserts (1) a ``UserError`` whose message matches
+the catalogue, (2) through the entry points' ``report_user_errors`` wrapper: exit status 2 and that
+message as the single ``error: …`` line on stderr, no traceback, and (3) that no output was written
+or changed (outputs = the files a successful call would write; a run folder's log is not an output).
+Two cases run the real command line in a subprocess. ``python tests/test_bad_inputs.py`` prints the
+Markdown table of tests/bad_inputs.md from the actual messages.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import re
+import shutil
+import subprocess
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+import pytest
+from omegaconf import OmegaConf
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+from bench_helpers import REPO, compose_cfg  # noqa: E402
+from data_pipelines.errors import UserError, report_user_errors  # noqa: E402
+from reliability_helpers import write_run_inputs  # noqa: E402
+from test_sources import small_template, write_coma, write_dfaust, write_npy, write_ply_file  # noqa: E402
+
+
+@dataclass
+class Case:
+    stage: str
+    what: str
+    setup: Callable[[Path], tuple[Callable[[], object], list[Path]]]   # tmp → (call, outputs)
+    message: str                                                        # regex of the message
+
+
+# ------------------------------------------------------------------------------------ inputs
+
+
+def _prepare(tmp: Path, *overrides: str):
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    from data_pipelines.prepare import prepare
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base=None):
+        cfg = compose("config", overrides=[f"paths.data={tmp / 'data'}", *overrides])
+    return lambda: prepare(cfg)
+
+
+def _coma(tmp: Path, edit=None, *overrides: str):
+    rels = write_coma(tmp / "coma", frames=3)
+    if edit:
+        edit(tmp / "coma" / rels[-1])
+    call = _prepare(tmp, "dataset=coma", f"dataset.root={tmp / 'coma'}", *overrides)
+    return call, [tmp / "data"]
+
+
+def _param(tmp: Path, V=None, F=None, raw: bytes | None = None, name="template.ply"):
+    from data_pipelines.parameterize import run
+
+    mesh = tmp / name
+    if raw is not None:
+        mesh.write_bytes(raw)
+    elif V is not None:
+        write_ply_file(mesh, V, F, vertex_type="double")
+    cfg = OmegaConf.create({"mesh": str(mesh), "out": str(tmp / "sphere")})
+    return (lambda: run(cfg)), [tmp / "sphere"]
+
+
+def _torus(n_major=16, n_minor=8, R=0.06, r=0.02):
+    u, v = np.meshgrid(np.arange(n_major), np.arange(n_minor), indexing="ij")
+    a, b = 2 * np.pi * u / n_major, 2 * np.pi * v / n_minor
+    V = np.stack([(R + r * np.cos(b)) * np.cos(a), (R + r * np.cos(b)) * np.sin(a), r * np.sin(b)], -1).reshape(-1, 3)
+    idx = lambda i, j: (i % n_major) * n_minor + (j % n_minor)
+    F = []
+    for i in range(n_major):
+        for j in range(n_minor):
+            F += [[idx(i, j), idx(i + 1, j), idx(i + 1, j + 1)], [idx(i, j), idx(i + 1, j + 1), idx(i, j + 1)]]
+    return V, np.asarray(F, dtype=np.int64)
+
+
+def _non_manifold():
+    V, F = small_template()
+    a, b = F[0, 0], F[0, 1]
+    V = np.vstack([V, V[[a, b]].mean(0) * 1.3])
+    return V, np.vstack([F, [[b, a, len(V) - 1]]])             # edge (a, b) now in 3 faces
+
+
+def _degenerate():
+    V, F = small_template()
+    V = V.copy()
+    a, b, c = F[5]
+    V[c] = 0.5 * (V[a] + V[b])                                    # face 5 has zero area
+    return V, F
+
+
+def _run_inputs(tmp: Path) -> Path:
+    root = tmp / "data"
+    write_run_inputs(root)
+    return root
+
+
+def _train(tmp: Path, *overrides: str, data_root: Path | None = None, out: Path | None = None):
+    from benchmarks.train import train
+
+    data_root = data_root or _run_inputs(tmp)
+    out = out or tmp / "run"
+    cfg = compose_cfg(["profile=test", f"paths.data={data_root}", "train.progress=false", *overrides], out_dir=out)
+    return (lambda: train(cfg)), out
+
+
+def _run_outputs(out: Path) -> list[Path]:
+    return [out / "metrics.json", out / "timing.json", out / "run.json", out / "checkpoints"]
+
+
+_TRAINED: dict[str, Path] = {}
+
+
+def _trained_run(tmp_root: Path) -> tuple[Path, Path]:
+    """A finished 1-epoch sis run on the fixture data (built once per session, copied per case)."""
+    if "run" not in _TRAINED:
+        base = tmp_root / "trained"
+        call, out = _train(base, "train.epochs=1", data_root=_run_inputs(base), out=base / "run")
+        call()
+        _TRAINED.update(run=out, data=base / "data")
+    return _TRAINED["run"], _TRAINED["data"]
+
+
+def _copy_trained(tmp: Path) -> tuple[Path, Path]:
+    run, data = _trained_run(tmp.parent)
+    dst = tmp / "run"
+    shutil.copytree(run, dst)
+    return dst, data
+
+
+def case_mismatched_checkpoint(tmp):
+    from benchmarks.evaluate import evaluate
+
+    run, data = _copy_trained(tmp)
+    cfg = compose_cfg(["profile=test", f"paths.data={data}", "train.epochs=1", "train.lr=0.01"], out_dir=run)
+    return (lambda: evaluate(cfg)), _run_outputs(run)
+
+
+def case_corrupt_checkpoint(tmp):
+    run, data = _copy_trained(tmp)
+    last = run / "checkpoints" / "last.pt"
+    last.write_bytes(last.read_bytes()[:200])
+    call, _ = _train(tmp, "train.epochs=2", data_root=data, out=run)
+    return call, _run_outputs(run)
+
+
+def case_interrupted_before_checkpoint(tmp):
+    from benchmarks.evaluate import evaluate
+
+    run, data = _copy_trained(tmp)
+    shutil.rmtree(run / "checkpoints")                 # killed during epoch 1: run.json says "running"
+    (run / "metrics.json").unlink()
+    cfg = compose_cfg(["profile=test", f"paths.data={data}", "train.epochs=1"], out_dir=run)
+    return (lambda: evaluate(cfg)), _run_outputs(run)
+
+
+def case_sphere_mismatch(tmp):
+    from data_pipelines.prepared import save_npz_deterministic
+
+    root = _run_inputs(tmp)
+    sph = next((root / "sphere").iterdir()) / "sphere.npz"
+    with np.load(sph) as z:
+        d = {k: z[k][:500] for k in z.files}
+    save_npz_deterministic(sph, **d)
+    call, out = _train(tmp, data_root=root)
+    return call, _run_outputs(out)
+
+
+def case_read_only_results(tmp):
+    ro = Path("/sys/sisbench-results")
+    if not Path("/sys").is_dir() or os.access("/sys", os.W_OK) and _can_create(ro):
+        pytest.skip("no read-only location to test with")
+    call, out = _train(tmp, out=ro / "run")
+    return call, [ro]
+
+
+def _can_create(p: Path) -> bool:
+    try:
+        p.mkdir()
+    except OSError:
+        return False
+    p.rmdir()
+    return True
+
+
+def case_perf_unknown_method(tmp):
+    from benchmarks import perf
+
+    out = tmp / "perf"
+    return (lambda: perf.main.__wrapped__(["--methods", "sis,nope", "--out", str(out)])), [out]
+
+
+CASES: dict[str, Case] = {
+    "wrong_vertex_count": Case("prepare (COMA)", "a mesh with 40 vertices, template has 42",
+        lambda t: _coma(t, lambda p: write_ply_file(p, *[a[:n] for a, n in zip(small_template(), (40, 5))])),
+        r"\.ply: field 'vertex' has 40 vertices, the template has 42"),
+    "nan_vertices": Case("prepare (COMA)", "a mesh with an Inf coordinate",
+        lambda t: _coma(t, lambda p: write_ply_file(p, np.where(np.arange(42)[:, None] == 3, np.inf, small_template()[0]), small_template()[1])),
+        r"\.ply: field 'vertex' has non-finite \(NaN/Inf\) coordinates"),
+    "corrupt_ply": Case("prepare (COMA)", "a .ply file of random bytes",
+        lambda t: _coma(t, lambda p: p.write_bytes(np.random.default_rng(0).bytes(500))),
+        r"\.ply: not a PLY file \(missing 'ply' magic or 'end_header'\)"),
+    "labels_wrong_length": Case("prepare (COMA)", "dataset.labels with 41 entries for 42 vertices",
+        lambda t: (np.save(t / "labels.npy", np.zeros(41, np.int64)), _coma(t, None, f"dataset.labels={t / 'labels.npy'}"))[1],
+        r"labels\.npy: dataset\.labels has shape \(41,\), expected \(42,\)"),
+    "truncated_hdf5": Case("prepare (DFAUST)", "registrations_f.hdf5 cut to 1,000 bytes",
+        lambda t: (lambda p: (p.write_bytes(p.read_bytes()[:1000]),
+                              (_prepare(t, "dataset=dfaust", f"dataset.root={t / 'df'}",
+                                        "dataset.files=[registrations_f.hdf5]", "dataset.labels=null"), [t / "data"]))[1])(write_dfaust(t / "df")),
+        r"registrations_f\.hdf5: cannot open HDF5 file \(truncated or corrupt\?\)"),
+    "empty_split": Case("prepare (npy)", "test.npy with 0 meshes, dataset.split=given",
+        lambda t: (write_npy(t / "n"), np.save(t / "n" / "test.npy", np.zeros((0, 42, 3), np.float32)),
+                   (_prepare(t, "dataset=npy", f"dataset.root={t / 'n'}", "dataset.size=full"), [t / "data"]))[2],
+        r"dataset\.split=given: the test split is empty"),
+    "unknown_size": Case("prepare", "dataset.size=huge",
+        lambda t: _coma(t, None, "dataset.size=huge"), r"dataset\.size='huge': unknown size \(use tiny, small or full\)"),
+    "missing_mesh": Case("parameterize", "mesh=<a file that does not exist>",
+        lambda t: _param(t, name="missing.ply"), r"missing\.ply: mesh file not found"),
+    "non_manifold_template": Case("parameterize", "an edge shared by 3 faces",
+        lambda t: _param(t, *_non_manifold()), r"non-manifold edges \(used by more than 2 faces\) at vertex pairs"),
+    "genus_template": Case("parameterize", "a torus (genus 1) template",
+        lambda t: _param(t, *_torus()), r"genus 1 \(χ = 0, 0 boundary loops\); only genus-0 parts"),
+    "degenerate_faces": Case("parameterize", "a zero-area face",
+        lambda t: _param(t, *_degenerate()), r"degenerate \(zero-area\) faces 5"),
+    "missing_prepared": Case("train", "paths.data without a prepared dataset",
+        lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, data_root=t / "empty")),
+        r"prepared dataset not found \(cfg\.paths\.prepared\); build it with `python -m data_pipelines\.prepare"),
+    "sphere_mismatch": Case("train", "sphere map of 500 vertices for a 540-vertex template",
+        case_sphere_mismatch, r"sphere map has 500 vertices but the template in .* has 540"),
+    "impossible_budget": Case("train", "params.budget=100 for sis",
+        lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "params.budget=100")),
+        r"params\.budget: 100 is below the smallest possible sis decoder"),
+    "unknown_precision": Case("train", "train.precision=fp8",
+        lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "train.precision=fp8")),
+        r"train\.precision='fp8': unknown value \(use one of fp32, bf16\)"),
+    "read_only_results": Case("train", "out_dir on a read-only file system",
+        case_read_only_results, r"sisbench-results/run: results folder is not writable"),
+    "corrupt_checkpoint": Case("train (resume)", "checkpoints/last.pt cut to 200 bytes",
+        case_corrupt_checkpoint, r"last\.pt: cannot read checkpoint"),
+    "mismatched_checkpoint": Case("evaluate", "checkpoint trained with train.lr=0.001, evaluated with 0.01",
+        case_mismatched_checkpoint,
+        r"best\.pt: checkpoint was written by a different config \(train\.lr: 0\.001 \(checkpoint\) vs 0\.01 \(now\)\)"),
+    "interrupted_run": Case("evaluate", "run killed before its first checkpoint",
+        case_interrupted_before_checkpoint, r"best\.pt: no checkpoint to evaluate; train first"),
+    "perf_unknown_method": Case("perf", "--methods sis,nope",
+        case_perf_unknown_method, r"--methods: unknown method\(s\) nope"),
+}
+
+
+# ------------------------------------------------------------------------------------ checks
+
+
+def snapshot(paths: list[Path]) -> dict:
+    """Contents of the output paths (files: sha256; folders: every file under them; absent: None)."""
+    out = {}
+    for p in paths:
+        if p.is_dir():   # empty folders (e.g. data/prepared/ created on the way) count as nothing
+            out[str(p)] = {str(q.relative_to(p)): hashlib.sha256(q.read_bytes()).hexdigest()
+                           for q in sorted(p.rglob("*")) if q.is_file() and q.name != "train.log"} or None
+        elif p.is_file():
+            out[str(p)] = hashlib.sha256(p.read_bytes()).hexdigest()
+        else:
+            out[str(p)] = None
+    return out
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_bad_input_is_refused_with_its_message_and_no_output(name, tmp_path, capsys):
+    case = CASES[name]
+    call, outputs = case.setup(tmp_path)
+    before = snapshot(outputs)
+    with pytest.raises(UserError, match=case.message):
+        call()
+    assert snapshot(outputs) == before
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        report_user_errors(call)()
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and re.search(case.message, err[0]), err
+    assert snapshot(outputs) == before
+    leftovers = [q for p in outputs for q in (p.parent.rglob(".*.tmp") if p.parent.exists() else [])]
+    assert not leftovers, leftovers
+
+
+# ------------------------------------------------------------------------------------ real CLI
+
+
+def _cli(cwd: Path, *args: str) -> subprocess.CompletedProcess:
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    return subprocess.run([sys.executable, "-m", *args], cwd=cwd, env=env, capture_output=True, text=True, timeout=180)
+
+
+def test_cli_user_error_is_one_line_exit_2(tmp_path):
+    r = _cli(tmp_path, "benchmarks.train", "profile=test", f"paths.data={tmp_path / 'nowhere'}",
+             f"hydra.run.dir={tmp_path / 'run'}")
+    assert r.returncode == 2
+    assert "Traceback" not in r.stderr
+    last = r.stderr.strip().splitlines()[-1]
+    assert re.fullmatch(r"error: .*nowhere/prepared/synth_face-tiny: prepared dataset not found .*", last), last
+    assert not (tmp_path / "run" / "metrics.json").exists() and not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_cli_unknown_method_is_hydras_message_without_traceback(tmp_path):
+    r = _cli(tmp_path, "benchmarks.train", "profile=test", "method=nope", f"hydra.run.dir={tmp_path / 'run'}")
+    assert r.returncode != 0
+    assert "Traceback" not in r.stderr
+    assert "Could not find 'method/nope'" in r.stderr
+    assert not (tmp_path / "run").exists()
+
+
+# ------------------------------------------------------------------------------------ table
+
+
+def markdown_table(tmp: Path) -> str:
+    rows = ["| # | stage | bad input | what the user sees (stderr, exit status 2) |", "|---:|---|---|---|"]
+    for i, (name, case) in enumerate(CASES.items(), 1):
+        d = tmp / name
+        d.mkdir(parents=True)
+        try:
+            call, _ = case.setup(d)
+            call()
+            msg = "(no error!)"
+        except UserError as exc:
+            msg = "error: " + str(exc).replace(str(d), "<dir>").replace(str(tmp), "<dir>")
+        except BaseException as exc:      # e.g. pytest.skip
+            msg = f"({type(exc).__name__})"
+        rows.append(f"| {i} | {case.stage} | {case.what} (`{name}`) | `{msg}` |")
+    return "\n".join(rows)
+
+
+if __name__ == "__main__":
+    import tempfile
+
+    with tempfile.TemporaryDirectory() as t:
+        print(markdown_table(Path(t)))
