@@ -337,7 +337,7 @@ def markdown_table(tmp: Path) -> str:
             msg = "error: " + str(exc).replace(str(d), "<dir>").replace(str(tmp), "<dir>")
         except BaseException as exc:      # e.g. pytest.skip
             msg = f"({type(exc).__name__})"
-        rows.append(f"| {i} | {case.stage} | {case.what} (`{name}`) | `{msg}` |")
+        rows.append(f"| {i} | {case.stage} | {case.what} (`{name}`) | `` {msg.replace('|', '∣')} `` |")
     return "\n".join(rows)
 
 
