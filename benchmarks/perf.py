@@ -196,8 +196,8 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
     out: dict[str, Any] = {"decoder_params": counts["decoder_params"], "total_params": counts["total_params"],
                            "points": query_points(model, big), "batch_size": batch_size,
                            "train_steps_timed": train_steps, "task": str(cfg.task.name)}
-    if local_gemm:
-        out["gemm_gflops_local"] = gemm_gflops(repeats=3)
+    gemm_rows = batch_size * data.n_vertices
+    local: list[float] = []
     # matmul FLOPs actually executed per sample (forward + backward), counted on a small batch
     model.train()
     flops = count_matmul_flops(lambda: step(small, "fp32"))
@@ -208,10 +208,15 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
         step(small, p)                      # warm-up (allocations, Adam state, autocast caches)
     times: dict[str, list[float]] = {p: [] for p in precisions}
     for _ in range(train_steps):            # interleaved: every precision sees the same machine load
+        if local_gemm:                      # … and so does the GEMM reference (one product per round)
+            local.append(gemm_gflops(gemm_rows, repeats=1, warmup=0 if local else 1))
         for p in precisions:
             t0 = time.perf_counter()
             step(big, p)
             times[p].append(time.perf_counter() - t0)
+    if local:
+        out["gemm_gflops_interleaved"] = [round(g, 2) for g in local]
+        out["gemm_gflops_local"] = _median(local)
     sps = {p: batch_size / _median(times[p]) for p in precisions}
     best = max(precisions, key=lambda p: sps[p])
     out["step_s"] = {p: [round(t, 4) for t in times[p]] for p in precisions}
@@ -228,8 +233,13 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
         out[f"matmul_fraction_{p}"] = out["matmul_gflop_per_sample"] * sps[p] / ref if ref else None
     out["gemm_fraction"] = out.get(f"gemm_fraction_{best}") if mlp else None
     out["matmul_fraction"] = out[f"matmul_fraction_{best}"]
-    if mlp and out.get("gemm_gflops_local"):
-        out["gemm_fraction_local"] = 6.0 * out["decoder_params"] * out["points"] * sps[best] / (out["gemm_gflops_local"] * 1e9)
+    if out.get("gemm_gflops_local"):
+        g = out["gemm_gflops_local"] * 1e9
+        for p in precisions:
+            if mlp:
+                out[f"gemm_fraction_local_{p}"] = 6.0 * out["decoder_params"] * out["points"] * sps[p] / g
+            out[f"matmul_fraction_local_{p}"] = out["matmul_gflop_per_sample"] * 1e9 * sps[p] / g
+        out["gemm_fraction_local"] = out.get(f"gemm_fraction_local_{best}")
     # inference, fp32, no_grad (Table I's time column; benchmarks.timing's protocol on fewer batches)
     model.eval()
     with torch.no_grad():
@@ -292,6 +302,16 @@ def measure_sphere_map(sizes: Sequence[int] = (1000, 5000, 20000, 50000)) -> tup
                      "flips": int(q["flips"])})
         log(f"sphere map {len(V)} vertices: {m.seconds:.2f} s ({m.method})")
     return rows, growth_exponent([r["vertices"] for r in rows], [r["seconds"] for r in rows])
+
+
+def same_method_exponent(rows: list[dict]) -> float | None:
+    """Growth exponent over the sizes mapped by the same method as the largest one (on ≤ 2,000
+    vertices ``spherical_map`` also runs the cMCF comparison, which bends the all-sizes fit)."""
+    if not rows:
+        return None
+    fam = rows[-1]["method"].split("+")[0]
+    sel = [r for r in rows if r["method"].split("+")[0] == fam]
+    return growth_exponent([r["vertices"] for r in sel], [r["seconds"] for r in sel])
 
 
 def growth_exponent(n: Sequence[float], seconds: Sequence[float]) -> float | None:
@@ -451,7 +471,7 @@ def run_suite(args) -> dict[str, Any]:
         t0 = time.perf_counter()
         cfg = method_cfg(m, args.dataset, args.size, args.budget_scale)
         mlp = m in MLP_METHODS
-        precisions = args.precisions if (mlp or args.all_precisions) else ["fp32"]
+        precisions = args.precisions if (mlp or not args.mlp_only_bf16) else ["fp32"]
         steps = args.train_steps if mlp else (args.conv_train_steps or args.train_steps)
         r = measure_method(m, data, cfg, batch_size=args.batch, train_steps=steps,
                            infer_batches=args.infer_batches, precisions=precisions, n_test=n_test,
@@ -474,6 +494,7 @@ def run_suite(args) -> dict[str, Any]:
             res["bf16_deviation"][m] = bf16_deviation(model.eval(), b)
     log("sphere maps")
     res["sphere_map"], res["sphere_map_exponent"] = measure_sphere_map(args.sphere_sizes)
+    res["sphere_map_exponent_same_method"] = same_method_exponent(res["sphere_map"])
     log("point location")
     res["point_location"] = measure_point_location(n_queries=args.queries)
     res["point_location_queries_per_s"] = res["point_location"]["queries_per_s"]
@@ -511,21 +532,27 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
          "decoder parameter for every point, so it over-counts SIS, whose points each go through one part's MLP, "
          "and both SIS and TDeform, whose latent is projected once per mesh); `matmul_fraction` uses the matmul "
          "FLOPs actually executed (torch.utils.flop_counter), so it is comparable across methods.", "",
+         "The GEMM rate of this shared machine moves with its load; `gemm_fraction_local` divides by the median "
+         "of GEMM products timed between the training steps of the same method (interleaved), the most faithful "
+         "reference; `gemm_fraction` divides by the ceiling measured first, as specified.", "",
          "| method | decoder params | points | samples/s fp32 (before) | samples/s bf16 (after) | speed-up | "
-         "gemm_fraction fp32 → bf16 | matmul_fraction fp32 → bf16 | GFLOP/sample | test-set inference (s, fp32) |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "gemm_fraction fp32 → bf16 | gemm_fraction_local fp32 → bf16 (GEMM GFLOP/s beside it) | "
+         "matmul_fraction_local fp32 → bf16 | GFLOP/sample | test-set inference (s, fp32) |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for m, r in res["methods"].items():
         f32, b16 = r.get("samples_per_s_fp32"), r.get("samples_per_s_bf16")
         sp = (b16 / f32) if (f32 and b16) else None
         L.append(f"| {m} | {r['decoder_params']:,} | {r['points']:,} | {_f(f32)} | {_f(b16)} | {_f(sp, '{:.2f}×')} | "
                  f"{_f(r.get('gemm_fraction_fp32'), '{:.2f}')} → {_f(r.get('gemm_fraction_bf16'), '{:.2f}')} | "
-                 f"{_f(r.get('matmul_fraction_fp32'), '{:.2f}')} → {_f(r.get('matmul_fraction_bf16'), '{:.2f}')} | "
+                 f"{_f(r.get('gemm_fraction_local_fp32'), '{:.2f}')} → {_f(r.get('gemm_fraction_local_bf16'), '{:.2f}')} "
+                 f"({_f(r.get('gemm_gflops_local'), '{:.0f}')}) | "
+                 f"{_f(r.get('matmul_fraction_local_fp32'), '{:.2f}')} → {_f(r.get('matmul_fraction_local_bf16'), '{:.2f}')} | "
                  f"{r['matmul_gflop_per_sample']:.2f} | {_f(r.get('test_set_inference_s'), '{:.1f}')} |")
     L += ["", f"Test set: {res.get('n_test')} meshes (the prepared {st['dataset']}-{st['size']} split), inference "
           "time = median per-batch time × n_test / batch (fp32, no_grad, as `benchmarks.evaluate`).",
-          "Mesh-convolution methods (lsa_small, feastnet) are measured in fp32 only: their cost is gathers, "
-          "per-vertex K×K mixing and sparse up/down-sampling, not dense matmuls, so `gemm_fraction` does not "
-          "apply (–) and their `matmul_fraction` is low by construction.", ""]
+          "Mesh-convolution methods (lsa_small, feastnet): their cost is gathers, per-vertex K×K mixing, "
+          "scatter (FeaStConv) and sparse up/down-sampling, not dense matmuls, so `gemm_fraction` does not apply (–), "
+          "their `matmul_fraction` is low by construction and bf16 autocast helps them little.", ""]
     if res.get("bf16_deviation"):
         L += ["bf16 autocast vs fp32, same weights and batch (forward, |Δ| / std of the output): " + "; ".join(
             f"{m}: max {d['max_abs_over_std']:.2e}, mean {d['mean_abs_over_std']:.2e}" for m, d in res["bf16_deviation"].items())
@@ -533,7 +560,10 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
     L += ["## Sphere map (closed ellipsoids)", "", "| vertices | seconds | method |", "|---:|---:|---|"]
     for r in res["sphere_map"]:
         L.append(f"| {r['vertices']:,} | {r['seconds']:.2f} | {r['method']} |")
-    L += ["", f"Fitted growth: seconds ∝ n^{_f(res['sphere_map_exponent'], '{:.2f}')}.", "",
+    L += ["", f"Fitted growth: seconds ∝ n^{_f(res['sphere_map_exponent'], '{:.2f}')} over all sizes; "
+          f"n^{_f(res.get('sphere_map_exponent_same_method'), '{:.2f}')} over the sizes mapped by the same method as the "
+          "largest (on ≤ 2,000 vertices `spherical_map` also runs and compares cMCF, so the smallest mesh costs more "
+          "than its size suggests).", "",
           "## Point location", "",
           f"{res['point_location']['queries']:,} queries in the spherical Delaunay triangulation of "
           f"{res['point_location']['points']:,} points ({res['point_location']['faces']:,} faces): "
@@ -591,7 +621,7 @@ def parse_args(argv=None):
     ap.add_argument("--infer-batches", type=int, default=2)
     ap.add_argument("--methods", type=lambda s: s.split(","), default=list(METHODS))
     ap.add_argument("--precisions", type=lambda s: s.split(","), default=["fp32", "bf16"])
-    ap.add_argument("--all-precisions", action="store_true", help="also bf16 for the mesh-convolution methods")
+    ap.add_argument("--mlp-only-bf16", action="store_true", help="measure the mesh-convolution methods in fp32 only")
     ap.add_argument("--budget-scale", type=float, default=None, help="params.budget_scale (default: paper budget)")
     ap.add_argument("--frames", type=int, default=96, help="generator meshes used for stats and batches")
     ap.add_argument("--sphere-sizes", type=lambda s: [int(x) for x in s.split(",")], default=[1000, 5000, 20000, 50000])

@@ -36,11 +36,12 @@ def test_measure_method_smoke(data, method):
     task = "super_resolution" if method == "sis_local" else "reconstruction"
     cfg = compose_cfg(["profile=test", f"method={method}", f"task={task}"])
     r = perf.measure_method(method, data, cfg, batch_size=4, train_steps=1, infer_batches=1, n_test=10,
-                            gemm_ref=50.0, warmup_batch=2, local_gemm=False)
+                            gemm_ref=50.0, warmup_batch=2, local_gemm=method == "sis")
     assert LAYOUT_METHOD_KEYS <= set(r)
     assert r["samples_per_s_fp32"] > 0 and r["samples_per_s_bf16"] > 0 and r["matmul_gflop_per_sample"] > 0
     assert r["points"] == data.n_vertices and r["test_set_inference_s"] > 0
     assert r["dtype"] in ("float32", "bfloat16")
+    assert ("gemm_gflops_local" in r) == (method == "sis")
     if method == "lsa_small":
         assert r["gemm_fraction"] is None
     else:
