@@ -128,7 +128,7 @@ def test_bf16_forward_and_gradients_match_fp32(data, method):
         pred, loss = forward_loss(model, batch, loss_fn, p)
         assert pred.dtype == torch.float32 and loss.dtype == torch.float32
         loss.backward()
-        grads[p] = (float(loss), torch.cat([q.grad.flatten() for q in model.parameters() if q.grad is not None]))
+        grads[p] = (float(loss.detach()), torch.cat([q.grad.flatten() for q in model.parameters() if q.grad is not None]))
     assert grads["bf16"][0] == pytest.approx(grads["fp32"][0], rel=1e-2)
     cos = torch.nn.functional.cosine_similarity(grads["bf16"][1], grads["fp32"][1], dim=0)
     assert cos > 0.99, float(cos)
