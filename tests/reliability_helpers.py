@@ -14,6 +14,8 @@ from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
+import pytest
+import torch
 
 from benchmarks.rundata import RunData
 from methods_fixtures import deform, face_like, hierarchy
@@ -70,3 +72,14 @@ def write_run_inputs(root: Path, size: str = "tiny") -> dict[str, Path]:
     hier = root / "hierarchy" / f"{NAME}-{size}"
     save_hierarchy(hierarchy(), hier)
     return {"prepared": prep, "sphere": sph, "hierarchy": hier}
+
+
+@pytest.fixture
+def one_thread():
+    """Run the test with one torch thread, then restore. Tiny models gain nothing from a second
+    thread, and on a loaded machine every parallel region waits for a descheduled thread (a 1-epoch
+    test run measured 3.9 s with 1 thread vs 22.5 s with 2 at load 3.5 on 2 cores)."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield 1
+    torch.set_num_threads(before)

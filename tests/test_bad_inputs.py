@@ -27,7 +27,9 @@ sys.path.insert(0, str(Path(__file__).resolve().parent))
 
 from bench_helpers import REPO, compose_cfg  # noqa: E402
 from data_pipelines.errors import UserError, report_user_errors  # noqa: E402
-from reliability_helpers import write_run_inputs  # noqa: E402
+from reliability_helpers import one_thread, write_run_inputs  # noqa: E402,F401
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 from test_sources import small_template, write_coma, write_dfaust, write_npy, write_ply_file  # noqa: E402
 
 

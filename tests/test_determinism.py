@@ -12,7 +12,9 @@ import pytest
 
 from bench_helpers import compose_cfg, strip_s
 from benchmarks.train import train
-from reliability_helpers import face_run_data
+from reliability_helpers import face_run_data, one_thread  # noqa: F401
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 METHODS = {  # method → task
     "sis": "reconstruction",

@@ -11,7 +11,9 @@ from benchmarks.rundata import build_context
 from benchmarks.runtime import load_checkpoint
 from benchmarks.train import TrainingDiverged, train
 from data_pipelines.errors import report_user_errors
-from reliability_helpers import face_run_data
+from reliability_helpers import face_run_data, one_thread  # noqa: F401
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 class BlowsUpAt(TinyMethod):

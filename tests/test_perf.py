@@ -15,7 +15,9 @@ from benchmarks.evaluate import build_model
 from benchmarks.fastpath import autocast, check_precision, forward_loss
 from benchmarks.train import train
 from data_pipelines.errors import UserError
-from reliability_helpers import face_run_data
+from reliability_helpers import face_run_data, one_thread  # noqa: F401
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 LAYOUT_METHOD_KEYS = {"samples_per_s", "decoder_params", "points", "dtype", "gemm_fraction", "test_set_inference_s"}
 

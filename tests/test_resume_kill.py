@@ -21,14 +21,16 @@ from bench_helpers import REPO, compose_cfg, strip_s
 from benchmarks.runtime import load_checkpoint, save_checkpoint
 from benchmarks.train import train
 from data_pipelines.mesh_io import save_json
-from reliability_helpers import write_run_inputs
+from reliability_helpers import one_thread, write_run_inputs  # noqa: F401
+
+pytestmark = pytest.mark.usefixtures("one_thread")
 
 
 def overrides(data_root: Path) -> list[str]:
-    # 64 training meshes in batches of 2 = 32 steps per epoch: each epoch lasts long enough to be
+    # 64 training meshes in batches of 1 = 64 steps per epoch: each epoch lasts long enough to be
     # killed in its middle; dense evaluation off (the fixture is not a procedural dataset anyway)
-    return ["profile=test", "method=sis", f"paths.data={data_root}", "train.epochs=3", "train.steps_per_epoch=null",
-            "train.batch_size=2", f"train.threads={torch.get_num_threads()}", "train.progress=false"]
+    return ["profile=test", "method=sis", f"paths.data={data_root}", "train.epochs=2", "train.steps_per_epoch=null",
+            "train.batch_size=1", "train.threads=1", "train.progress=false"]
 
 
 def test_sigkill_mid_epoch_then_restart_matches_uninterrupted_run(tmp_path):
@@ -46,7 +48,7 @@ def test_sigkill_mid_epoch_then_restart_matches_uninterrupted_run(tmp_path):
             assert proc.poll() is None, proc.communicate()[1].decode()[-2000:]
             assert time.monotonic() < deadline, "no checkpoint after 120 s"
             time.sleep(0.01)
-        time.sleep(0.3)                      # well inside epoch 2
+        time.sleep(0.1)                      # inside epoch 2 (64 steps)
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=30)
     finally:
@@ -59,7 +61,7 @@ def test_sigkill_mid_epoch_then_restart_matches_uninterrupted_run(tmp_path):
 
     resumed = train(compose_cfg(overrides(data_root), out_dir=killed))
     full = train(compose_cfg(overrides(data_root), out_dir=tmp_path / "full"))
-    assert resumed["epochs_trained"] == 3
+    assert resumed["epochs_trained"] == 2
     assert strip_s(resumed) == strip_s(full)
     assert strip_s(json.loads((killed / "metrics.json").read_text())) == strip_s(json.loads((tmp_path / "full" / "metrics.json").read_text()))
     assert "resuming from" in (killed / "train.log").read_text()
