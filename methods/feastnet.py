@@ -19,11 +19,9 @@ import torch.nn.functional as F
 from torch import nn
 from torch_geometric.nn import FeaStConv
 
-from .base import MeshMethod
-from .blocks.decoder import ConvDecoder
-from .blocks.encoder import DEFAULT_CHANNELS, MeshEncoder
+from .blocks.encoder import DEFAULT_CHANNELS
 from .budget import FEAST_BASE, FEAST_HEADS, feastnet_decoder_params
-from .lsa_small import resolve_channels, template_rows
+from .conv_autoencoder import ConvAutoencoder
 
 
 class FeaStLayer(nn.Module):
@@ -49,32 +47,15 @@ class FeaStLayer(nn.Module):
         return y if self.last else F.elu(y)
 
 
-class FeaStNet(MeshMethod):
-    continuous = False
+class FeaStNet(ConvAutoencoder):
     method_name = "feastnet"
 
     def __init__(self, context, name: str | None = None, family: str | None = None, latent: int = 64, channels: Sequence[int] | None = None,
                  heads: int = FEAST_HEADS, budget: int | None = None, budget_scale: float = 1.0,
                  count: str = "decoder", encoder_channels: Sequence[int] = DEFAULT_CHANNELS):
         super().__init__(context, name, family)
-        fn = lambda ch: feastnet_decoder_params(context.level_sizes, ch, latent, heads)
-        self.channels, self.budget_target = resolve_channels(
-            context, self.family, self.method_name, channels, FEAST_BASE, fn, budget, budget_scale, count,
-            latent, encoder_channels)
-        self.encoder = MeshEncoder(context, latent, encoder_channels)
         sizes, edges = context.level_sizes, context.level_edges
-        self.decoder = ConvDecoder(
-            context, self.channels,
+        self.build(
+            context, channels, FEAST_BASE, lambda ch: feastnet_decoder_params(sizes, ch, latent, heads),
             lambda l, ci, co, last: FeaStLayer(ci, co, edges[l], sizes[l], heads, last),
-            latent, dummy=False)
-
-    def decoder_modules(self):
-        return [self.decoder]
-
-    def encode(self, batch: dict) -> torch.Tensor:
-        return self.encoder(self.check_x(batch))
-
-    def decode(self, code: torch.Tensor, query: dict | None = None) -> torch.Tensor:
-        out = self.decoder(code)
-        rows = template_rows(self.method_name, query)
-        return out if rows is None else out[:, rows]
+            False, latent, budget, budget_scale, count, encoder_channels)
