@@ -55,7 +55,7 @@ import numpy as np
 import scipy.sparse as sp
 
 from data_pipelines.errors import UserError, report_user_errors
-from data_pipelines.mesh_io import atomic_dir, check_mesh_arrays, save_json, sha256_arrays
+from data_pipelines.mesh_io import as_mesh_arrays, atomic_dir, save_json, sha256_arrays
 
 #: bump when the algorithm changes, so cached hierarchies are rebuilt
 ALGORITHM_VERSION = 2
@@ -105,15 +105,7 @@ def template_checksum(V, F, factors=(4, 4, 4, 4), min_vertices: int = 16) -> str
 # input validation
 # ---------------------------------------------------------------------------------------------
 def _validate(V: np.ndarray, F: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
-        raise UserError(f"{where}: field 'vertex' must be a non-empty (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise UserError(f"{where}: field 'face' must be a non-empty (m, 3) triangle array, got shape {F.shape}")
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    check_mesh_arrays(V, F, where)
+    V, F = as_mesh_arrays(V, F, where)
     deg = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
     if deg.any():
         raise UserError(f"{where}: field 'face' has {int(deg.sum())} faces with a repeated vertex, first face {int(np.flatnonzero(deg)[0])}")

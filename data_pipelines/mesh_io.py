@@ -53,9 +53,33 @@ def check_mesh_arrays(V: np.ndarray, F: np.ndarray, where: str) -> None:
     """Validate finite vertices and in-range face indices; ``where`` names the source in errors."""
     bad = ~np.isfinite(V).all(axis=1)
     if bad.any():
-        raise UserError(f"{where}: field 'vertex' has {int(bad.sum())} non-finite (NaN/Inf) rows, first at {int(np.flatnonzero(bad)[0])}")
+        raise UserError(f"{where}: field 'vertex' has non-finite (NaN/Inf) coordinates at vertices {id_list(np.flatnonzero(bad))}")
     if F.min() < 0 or F.max() >= len(V):
-        raise UserError(f"{where}: field 'face' indexes vertex {int(F.max() if F.max() >= len(V) else F.min())} outside 0..{len(V) - 1}")
+        off = np.flatnonzero((F < 0).any(1) | (F >= len(V)).any(1))
+        raise UserError(f"{where}: field 'face' indexes vertices outside 0..{len(V) - 1} at faces {id_list(off)}")
+
+
+def as_mesh_arrays(V, F, where: str) -> tuple[np.ndarray, np.ndarray]:
+    """Check shapes, dtypes, finiteness and index range → contiguous (V float64, F int64)."""
+    V = np.asarray(V)
+    F = np.asarray(F)
+    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
+        raise UserError(f"{where}: field 'vertex' must be a non-empty (n, 3) array, got shape {V.shape}")
+    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
+        raise UserError(f"{where}: field 'face' must be a non-empty (m, 3) triangle array, got shape {F.shape}")
+    if not np.issubdtype(F.dtype, np.integer):
+        raise UserError(f"{where}: field 'face' must hold integers, got dtype {F.dtype}")
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    check_mesh_arrays(V, F, where)
+    return V, F
+
+
+def id_list(ids, limit: int = 10) -> str:
+    """'3, 7, 9, … (42 in all)': the first ids of a set, for error messages."""
+    a = np.asarray(ids).ravel()
+    s = ", ".join(str(int(x)) for x in a[:limit])
+    return s + (f", … ({len(a)} in all)" if len(a) > limit else "")
 
 
 def write_ply(path: str | os.PathLike, V: np.ndarray, F: np.ndarray) -> None:

@@ -18,6 +18,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from data_pipelines.errors import UserError
+from data_pipelines.mesh_io import as_mesh_arrays, id_list
 
 __all__ = ["Part", "split_parts", "boundary_loops", "euler_characteristic", "check_part_topology"]
 
@@ -40,30 +41,7 @@ class Part:
     loops: tuple = field(default=(), repr=False, compare=False)  # local-index loops (np arrays)
 
 
-def _ids(a) -> str:
-    a = np.asarray(a).ravel()
-    s = ", ".join(str(int(x)) for x in a[:_MAX_IDS])
-    return s + (f", … ({len(a)} in all)" if len(a) > _MAX_IDS else "")
-
-
-def _check_arrays(V: np.ndarray, F: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
-    V = np.asarray(V)
-    F = np.asarray(F)
-    if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
-        raise UserError(f"{where}: field 'vertex' must be a non-empty (n, 3) array, got shape {V.shape}")
-    if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
-        raise UserError(f"{where}: field 'face' must be a non-empty (m, 3) array, got shape {F.shape}")
-    if not np.issubdtype(F.dtype, np.integer):
-        raise UserError(f"{where}: field 'face' must hold integers, got dtype {F.dtype}")
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    bad = ~np.isfinite(V).all(axis=1)
-    if bad.any():
-        raise UserError(f"{where}: field 'vertex' has non-finite (NaN/Inf) coordinates at vertices {_ids(np.flatnonzero(bad))}")
-    if F.min() < 0 or F.max() >= len(V):
-        off = np.flatnonzero((F < 0).any(1) | (F >= len(V)).any(1))
-        raise UserError(f"{where}: field 'face' indexes vertices outside 0..{len(V) - 1} at faces {_ids(off)}")
-    return V, F
+_ids = id_list
 
 
 def _degenerate_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
@@ -203,7 +181,7 @@ def split_parts(V, F, labels=None, names: Sequence[str] | Mapping[int, str] | No
     edges/vertices, inconsistent orientation, degenerate faces, unreferenced vertices and (with
     labels) label values whose faces form more than one component.
     """
-    V, F = _check_arrays(V, F, where)
+    V, F = as_mesh_arrays(V, F, where)
     nv, m = len(V), len(F)
     deg = _degenerate_faces(V, F)
     if len(deg):
