@@ -24,7 +24,8 @@ SR_METHODS = ("sis_local", "sis_wo_fusion", "bci")
 TABLE1_COLUMNS = [
     "dataset", "method", "continuous", "l2_mm", "time_s", "params",
     "paper_l2_mm", "paper_time_s", "paper_params",
-    "l2_mm_ci95", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "total_params", "n_test",
+    "l2_mm_ci95", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
+    "total_params", "n_test",
     "paper_dataset", "paper_continuous", "paper_hardware", "profile", "device", "status", "run_dir",
 ]
 SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "n_test", "profile", "status", "run_dir"]
@@ -126,6 +127,10 @@ def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
             "l2_mm_median": _num(m.get("l2_mm_median")),
             "l2_mm_std": _num(m.get("l2_mm_std")),
             "dense_l2_mm": _num(m.get("dense_l2_mm")),
+            "dense_mode": m.get("dense_mode", ""),
+            # the baseline: barycentric upsampling of the method's own template-resolution output
+            "dense_upsampled_l2_mm": _num(m.get("dense_upsampled_l2_mm",
+                                                m.get("dense_l2_mm") if m.get("dense_mode") == "upsampled" else None)),
             "total_params": _num(m.get("total_params")),
             "n_test": m.get("n_test", len(per_mesh) if per_mesh is not None else math.nan),
             "paper_dataset": ref.dataset if ref else paper.PAPER_DATASET.get(run.dataset, ""),
@@ -294,7 +299,9 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         "per-vertex L2 error in mm (± 95 % CI over test meshes), wall time to infer the whole test set in "
         "seconds (median of repeats after a warm-up batch, data loading excluded), decoder "
         "parameter count, ✓/✗ = decodes at arbitrary resolution. `dense L2` = error against the "
-        "generator's continuous ground truth at denser points (continuous methods only).\n",
+        "generator's continuous ground truth at denser points (1 level of midpoint subdivision of the "
+        "template faces): `decoded` = the continuous method decoded there; `upsampled` = barycentric "
+        "upsampling of the method's own template-resolution output (the baseline every method gets).\n",
         f"Paper columns: {paper.CITATION}; measured on the **real** dataset named in the header "
         f"({', '.join(f'{k} ↔ {v}' for k, v in paper.PAPER_DATASET.items())}) on {paper.HARDWARE}. "
         "They are context for scale, not the same data or hardware.\n",
@@ -307,15 +314,18 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
     for i, (ds, block) in enumerate(blocks):
         paper_ds = next((p for p in block["paper_dataset"] if p), paper.PAPER_DATASET.get(ds, "?"))
         ph = _paper_header(paper_ds)
-        header = ["method", "arbitrary res.", "L2 (mm)", "dense L2 (mm)", "time (s)", "params",
+        header = ["method", "arbitrary res.", "L2 (mm)", "dense L2 decoded (mm)", "dense L2 upsampled (mm)",
+                  "time (s)", "params",
                   f"{ph} L2 (mm)", f"{ph} time (s)", f"{ph} params"]
         rows = [[paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
-                 fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.dense_l2_mm) if r.continuous else "n/a",
+                 fmt_mean_ci(r.l2_mm, r.l2_mm_ci95),
+                 fmt_number(r.dense_l2_mm) if r.dense_mode == "decoded" else "n/a",
+                 fmt_number(r.dense_upsampled_l2_mm),
                  fmt_number(r.time_s), fmt_int(r.params),
                  fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params)]
                 for r in block.itertuples()]
         md.append(f"## {ds} (paper: {paper_ds})\n")
-        md.append(markdown_table(header, rows, "lcrrrrrrr"))
+        md.append(markdown_table(header, rows, "lcrrrrrrrr"))
         if i:
             tex.append(r"\midrule")
         tex += [
