@@ -8,8 +8,8 @@ paths:
   sphere: data/sphere/synth_face-small
   hierarchy: data/hierarchy/synth_face-small
 train:
-  epochs: 2
-  batch_size: 64
+  epochs: 5
+  batch_size: 16
   lr: 0.001
   lr_decay: 0.98
   weight_decay: 5.0e-05
