@@ -192,7 +192,7 @@ def build_manifest(cfg, source, splits, labels, part_names, files, n_zero, out, 
         "faces": int(len(source.F)),
         "labelled": labels is not None,
         "parts": ds.get("parts"),
-        "part_names": part_names if labels is not None else [],
+        "part_names": list(part_names or []),  # by label value, or by component (smallest vertex id)
         "folder": rel_path(out),
         "dataset": _config_dict(ds),
         "provenance": source.provenance(),

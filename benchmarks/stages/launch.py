@@ -305,10 +305,11 @@ def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]
         cmd = py + ["data_pipelines.parameterize", f"mesh={template}", f"out={cfg.paths.sphere}"]
         if (prepared / "labels.npy").is_file():
             cmd.append(f"labels={prepared / 'labels.npy'}")
-            manifest = prepared / "manifest.json"
-            names = json.loads(manifest.read_text()).get("part_names") if manifest.is_file() else None
-            if names:
-                cmd.append(f"part_names={format_value(list(map(str, names)))}")
+        # part names (by label value, or by component in order of smallest vertex id)
+        manifest = prepared / "manifest.json"
+        names = json.loads(manifest.read_text()).get("part_names") if manifest.is_file() else None
+        if names:
+            cmd.append(f"part_names={format_value(list(map(str, names)))}")
         return cmd, cfg
     if stage == "hierarchy":
         return py + ["data_pipelines.hierarchy", f"mesh={template}", f"out={cfg.paths.hierarchy}"], cfg
