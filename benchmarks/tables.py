@@ -24,11 +24,12 @@ SR_METHODS = ("sis_local", "sis_wo_fusion", "bci")
 TABLE1_COLUMNS = [
     "dataset", "method", "continuous", "l2_mm", "time_s", "params",
     "paper_l2_mm", "paper_time_s", "paper_params",
-    "l2_mm_ci95", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
+    "l2_mm_ci95", "ci_over", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
     "total_params", "n_test",
     "paper_dataset", "paper_continuous", "paper_hardware", "profile", "device", "status", "run_dir",
 ]
-SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "n_test", "profile", "status", "run_dir"]
+SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "ci_over", "n_test", "profile", "status",
+              "run_dir"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -87,8 +88,16 @@ def sr_point_value(metrics: Mapping[str, Any], points: str) -> tuple[float, floa
         mean = _num(entry.get("l2_mm_mean", entry.get("mean")))
         per_mesh = entry.get("l2_mm_per_mesh", entry.get("per_mesh"))
         return mean, ci95(per_mesh)
+    seeds_ci = (metrics.get("l2_mm_by_points_ci95") or {}).get(points)  # multi-seed runs (seeds=[..])
+    if seeds_ci is not None:
+        return _num(entry), _num(seeds_ci)
     per_mesh = (metrics.get("l2_mm_per_mesh_by_points") or {}).get(points)
     return _num(entry), ci95(per_mesh)
+
+
+def ci_over(metrics: Mapping[str, Any]) -> str:
+    """What the CI column spans: seeds (a multi-seed run) or test meshes (one seed)."""
+    return "seeds" if metrics.get("seeds") else "test meshes"
 
 
 # --------------------------------------------------------------------------------------------
@@ -123,7 +132,9 @@ def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
             "paper_l2_mm": ref.l2_mm if ref else math.nan,
             "paper_time_s": ref.time_s if ref else math.nan,
             "paper_params": ref.params if ref else math.nan,
-            "l2_mm_ci95": ci95(per_mesh),
+            # multi-seed runs (seeds=[..]) carry a CI over seeds; one seed: over test meshes
+            "l2_mm_ci95": _num(m["l2_mm_mean_ci95"]) if "l2_mm_mean_ci95" in m else ci95(per_mesh),
+            "ci_over": ci_over(m),
             "l2_mm_median": _num(m.get("l2_mm_median")),
             "l2_mm_std": _num(m.get("l2_mm_std")),
             "dense_l2_mm": _num(m.get("dense_l2_mm")),
@@ -157,7 +168,7 @@ def super_resolution_frame(runs: Iterable[Run], points: Sequence[str] = SR_POINT
             l2, ci = sr_point_value(m, p)
             rows.append({
                 "dataset": run.dataset, "method": run.method, "points": int(p),
-                "l2_mm": l2, "l2_mm_ci95": ci,
+                "l2_mm": l2, "l2_mm_ci95": ci, "ci_over": ci_over(m),
                 "n_test": len(n_test) if n_test is not None else math.nan,
                 "profile": profile_name(m),
                 "status": "ok" if run.metrics is not None and math.isfinite(l2) else MISSING,
@@ -296,7 +307,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
     md = [
         "# Table I — mesh reconstruction (L2 error, inference time, decoder parameters)\n",
         f"**{label}**{'; our times on ' + ', '.join(devices) if devices else ''}. Our columns: test-set mean "
-        "per-vertex L2 error in mm (± 95 % CI over test meshes), wall time to infer the whole test set in "
+        "per-vertex L2 error in mm (± 95 % CI over test meshes; over seeds for multi-seed runs, see `ci_over` in the CSV), wall time to infer the whole test set in "
         "seconds (median of repeats after a warm-up batch, data loading excluded), decoder "
         "parameter count, ✓/✗ = decodes at arbitrary resolution. `dense L2` = error against the "
         "generator's continuous ground truth at denser points (1 level of midpoint subdivision of the "
@@ -361,7 +372,7 @@ def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         "# Super-resolution — L2 error (mm) vs number of input points\n",
         f"**{label}.** Models trained with 1,000 input points, evaluated with 500 / 1,000 / 1,500 "
         "(nominal counts for full-size templates; smaller templates scale them by V/5023 (face) or "
-        "V/6890 (body)). Mean per-vertex L2 error over the test set in mm ± 95 % CI over test meshes. "
+        "V/6890 (body)). Mean per-vertex L2 error over the test set in mm ± 95 % CI over test meshes (over seeds for multi-seed runs). "
         "BCI uses the same input subsets.\n",
     ]
     header = ["dataset", "method"] + [f"{p} points" for p in points]

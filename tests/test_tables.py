@@ -197,3 +197,22 @@ def test_report_sweeps_none_found(tmp_path):
     (tmp_path / "empty").mkdir()
     with pytest.raises(rep.UserError, match="no sweep folders"):
         rep.report_sweeps(tmp_path / "empty", tmp_path / "results")
+
+
+def test_multi_seed_runs_report_the_ci_over_seeds():
+    """seeds=[..] runs carry l2_mm_mean_ci95 (over seeds): Table I and the SR table use it."""
+    from benchmarks.tables import Run, super_resolution_frame, table1_frame
+
+    m = {"l2_mm_mean": 1.0, "l2_mm_mean_ci95": 0.25, "l2_mm_per_mesh": [0.5, 1.5, 1.0], "seeds": [2, 3, 4],
+         "continuous": True, "decoder_params": 10, "test_set_inference_s": 0.1,
+         "l2_mm_by_points": {"500": 2.0, "1000": 1.0, "1500": 0.5},
+         "l2_mm_by_points_ci95": {"500": 0.3, "1000": 0.2, "1500": 0.1}}
+    t1 = table1_frame([Run("reconstruction", "synth_face", "sis", "r", m)])
+    assert t1.l2_mm_ci95.iloc[0] == 0.25 and t1.ci_over.iloc[0] == "seeds"
+    sr = super_resolution_frame([Run("super_resolution", "synth_face", "sis_local", "r", m)])
+    assert list(sr.l2_mm_ci95) == [0.3, 0.2, 0.1] and set(sr.ci_over) == {"seeds"}
+    one = dict(m)
+    for k in ("l2_mm_mean_ci95", "seeds", "l2_mm_by_points_ci95"):
+        one.pop(k)
+    t1 = table1_frame([Run("reconstruction", "synth_face", "sis", "r", one)])
+    assert t1.ci_over.iloc[0] == "test meshes" and t1.l2_mm_ci95.iloc[0] > 0.25
