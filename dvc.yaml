@@ -6,6 +6,8 @@
 # params.yaml into the Hydra overrides of the stage's entry point (profile=<profile_name> plus
 # every leaf changed from conf/'s defaults) and prints the exact command; see its docstring.
 # The matrix (datasets, methods per task, runs root) lives in benchmarks/stages/matrix.yaml.
+# Commands run `sh benchmarks/stages/python` (the active venv, else .venv/, else `python`), so
+# `.venv/bin/dvc repro` works without activating the venv.
 vars:
   - benchmarks/stages/matrix.yaml
 
@@ -13,7 +15,7 @@ stages:
   prepare:
     foreach: ${matrix.datasets}
     do:
-      cmd: python -m benchmarks.stages.launch prepare dataset=${item}
+      cmd: sh benchmarks/stages/python -m benchmarks.stages.launch prepare dataset=${item}
       deps:
         - benchmarks/stages/launch.py
         - data_pipelines/prepare.py
@@ -32,7 +34,7 @@ stages:
   parameterize:
     foreach: ${matrix.datasets}
     do:
-      cmd: python -m benchmarks.stages.launch parameterize dataset=${item}
+      cmd: sh benchmarks/stages/python -m benchmarks.stages.launch parameterize dataset=${item}
       deps:
         - benchmarks/stages/launch.py
         - data_pipelines/parameterize.py
@@ -50,7 +52,7 @@ stages:
   hierarchy:
     foreach: ${matrix.datasets}
     do:
-      cmd: python -m benchmarks.stages.launch hierarchy dataset=${item}
+      cmd: sh benchmarks/stages/python -m benchmarks.stages.launch hierarchy dataset=${item}
       deps:
         - benchmarks/stages/launch.py
         - data_pipelines/hierarchy.py
@@ -66,7 +68,7 @@ stages:
   count_params:
     foreach: ${matrix.datasets}
     do:
-      cmd: python -m benchmarks.stages.launch count_params dataset=${item}
+      cmd: sh benchmarks/stages/python -m benchmarks.stages.launch count_params dataset=${item}
       deps:
         - benchmarks/stages/launch.py
         - benchmarks/params.py
@@ -88,7 +90,7 @@ stages:
     matrix:
       dataset: ${matrix.datasets}
       method: ${matrix.reconstruction_methods}
-    cmd: python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=reconstruction
+    cmd: sh benchmarks/stages/python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=reconstruction
     deps:
       - benchmarks/stages/launch.py
       - benchmarks/train.py
@@ -123,7 +125,7 @@ stages:
     matrix:
       dataset: ${matrix.datasets}
       method: ${matrix.super_resolution_methods}
-    cmd: python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=super_resolution
+    cmd: sh benchmarks/stages/python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=super_resolution
     deps:
       - benchmarks/stages/launch.py
       - benchmarks/train.py
@@ -155,7 +157,7 @@ stages:
 
   report:
     cmd: >-
-      python -m benchmarks.report --runs ${matrix.runs} --out results
+      sh benchmarks/stages/python -m benchmarks.report --runs ${matrix.runs} --out results
       --data ${paths.data} --size ${dataset.size}
     deps:
       - benchmarks/report.py

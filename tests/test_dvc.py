@@ -56,7 +56,7 @@ def test_stage_structure():
     stages = spec["stages"]
     for name, st in stages.items():
         body = st.get("do", st)
-        assert body["cmd"].startswith("python -m "), name
+        assert body["cmd"].startswith("sh benchmarks/stages/python -m "), name
         assert body.get("deps"), f"{name}: no deps"
         assert body.get("outs"), f"{name}: no outs"
         for dep in body["deps"]:
@@ -248,7 +248,7 @@ def fake_pipeline(tmp_path_factory):
     root = tmp_path_factory.mktemp("pipeline")
     for rel in ("dvc.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
                 "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
-                "benchmarks/paper.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py",
+                "benchmarks/paper.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py", "benchmarks/stages/python",
                 "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py"):
         src, dst = REPO / rel, root / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
