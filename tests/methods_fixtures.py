@@ -13,15 +13,10 @@ import numpy as np
 import torch
 from scipy.spatial import ConvexHull
 
+from benchmarks.perf import fibonacci_sphere  # shared with the perf suite
 from methods.context import TemplateContext
 
 
-def fibonacci_sphere(n: int) -> np.ndarray:
-    i = np.arange(n) + 0.5
-    z = 1 - 2 * i / n
-    r = np.sqrt(1 - z * z)
-    phi = np.pi * (1 + 5 ** 0.5) * i
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
 
 
 def hull_faces(S: np.ndarray) -> np.ndarray:

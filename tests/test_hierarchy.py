@@ -16,17 +16,12 @@ from scipy.spatial import ConvexHull
 from data_pipelines import hierarchy as H
 from data_pipelines.errors import UserError
 from data_pipelines.mesh_io import write_ply
+from benchmarks.perf import fibonacci_sphere as fib_sphere  # shared with the perf suite
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 # --------------------------------------------------------------------------- test meshes
-def fib_sphere(n: int) -> np.ndarray:
-    i = np.arange(n) + 0.5
-    z = 1 - 2 * i / n
-    r = np.sqrt(1 - z * z)
-    phi = np.pi * (1 + 5 ** 0.5) * i
-    return np.stack([r * np.cos(phi), r * np.sin(phi), z], 1)
 
 
 def hull_mesh(P: np.ndarray) -> np.ndarray:
