@@ -105,8 +105,13 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
                         linestyle="none", label=label)
         if not numeric:
             ax.set_xticks(range(len(cats)), cats, rotation=30, ha="right")
-        elif ok[x].nunique() <= 10:
-            ax.set_xticks(sorted(pd.to_numeric(ok[x]).unique()))
+        else:
+            xs = sorted(pd.to_numeric(ok[x]).unique())
+            if xs[0] > 0 and xs[-1] / xs[0] >= 10:  # learning rates and the like: log axis
+                ax.set_xscale("log")
+            if len(xs) <= 10:
+                ax.set_xticks(xs, [f"{v:g}" for v in xs])
+                ax.minorticks_off()
         ax.set_xlabel(x)
         if others:
             ax.legend(fontsize=8)

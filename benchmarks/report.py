@@ -1,7 +1,8 @@
 """Regenerate results/ (tables, plots, README) from the runs' metrics.json.
 
     python -m benchmarks.report --runs runs --out results --data data --size small
-    python -m benchmarks.report --no-runs --sweeps multirun --out results     # sweeps only
+    python -m benchmarks.report --no-runs --sweeps multirun --out results     # Hydra sweeps only
+    python -m benchmarks.report --no-runs --dvc-sweep lr --out results        # DVC queued sweep "lr"
 
 Runs live at ``<runs>/<task>/<dataset>/<method>/`` (``metrics.json``, optional
 ``qualitative.npz``); the expected set is ``benchmarks/stages/matrix.yaml``. By default a missing
@@ -178,6 +179,66 @@ def report_sweeps(sweeps_root: Path, out_root: Path) -> list[Path]:
     return written
 
 
+def dvc_experiments(name: str, repo: Path = Path(".")) -> list[tables.Experiment]:
+    """The DVC experiments of the queued sweep ``name`` (``dvc exp run --queue -n <name> -S …``
+    names them ``<name>-1``, ``<name>-2``, …; a single run is ``<name>``), baseline HEAD.
+
+    ``dvc exp show --json`` lists them with their state; params.yaml and every metrics file are
+    read from each experiment's commit with git, whole (``exp show`` leaves out lists such as
+    ``l2_mm_per_mesh``, which the 95 % CI needs).
+    """
+    import re
+    import subprocess
+    import sys
+
+    repo = Path(repo)
+    res = subprocess.run([sys.executable, "-m", "dvc", "exp", "show", "--json"], cwd=repo,
+                         capture_output=True, text=True)
+    if res.returncode != 0:
+        raise UserError(f"{repo}: `dvc exp show --json` failed: {(res.stderr or res.stdout).strip().splitlines()[-1:]}")
+    pattern = re.compile(rf"{re.escape(name)}(-\d+)?")
+    found, names = [], set()
+    for baseline in json.loads(res.stdout or "[]"):
+        for exp in baseline.get("experiments") or []:
+            names.add(str(exp.get("name")))
+            if not pattern.fullmatch(str(exp.get("name"))):
+                continue
+            rev = exp["revs"][0]
+            state = ((exp.get("executor") or {}).get("state") or "success").lower()
+            status = "ok" if state == "success" and not rev.get("error") else state
+            metrics_files = sorted(((rev.get("data") or {}).get("metrics") or {}))
+            params = yaml.safe_load(_git_show(repo, rev["rev"], "params.yaml") or "{}") or {}
+            runs = {}
+            for path in metrics_files:
+                parts = Path(path).parts
+                label = "/".join(parts[-4:-1]) if len(parts) >= 4 else path
+                text = _git_show(repo, rev["rev"], path)
+                runs[label] = json.loads(text) if text else None
+            found.append(tables.Experiment(str(exp["name"]), rev["rev"], status, tables._flat_config(params), runs))
+    if not found:
+        listed = ", ".join(sorted(names)) or "none"
+        raise UserError(f"{repo}: no DVC experiment named {name!r} or {name}-<n> "
+                        f"(experiments of HEAD: {listed}); queue one with "
+                        f"`dvc exp run --queue -n {name} -S …` and `dvc queue start`")
+    return sorted(found, key=lambda e: (len(e.name), e.name))
+
+
+def _git_show(repo: Path, rev: str, path: str) -> str | None:
+    import subprocess
+
+    res = subprocess.run(["git", "show", f"{rev}:{path}"], cwd=repo, capture_output=True, text=True)
+    return res.stdout if res.returncode == 0 else None
+
+
+def report_dvc_sweep(name: str, out_root: Path, repo: Path = Path(".")) -> list[Path]:
+    """sweep_<name>.csv + sweep_<name>.{png,pdf} from the DVC experiments of the sweep ``name``."""
+    df, swept = tables.dvc_sweep_frame(name, dvc_experiments(name, repo))
+    out_root = Path(out_root)
+    written = [tables.write_csv(df, out_root / "tables" / f"sweep_{name}.csv")]
+    written += plots.plot_sweep(df, [*swept, "run"], out_root / "plots" / f"sweep_{name}", name)
+    return written
+
+
 def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
            strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None) -> list[Path]:
     """Write every results/ file from the runs under ``runs_root``; returns the paths written."""
@@ -270,7 +331,7 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/ablation.{png,pdf}` | L2 vs input points, SIS with vs without feature fusion | `report` stage |
 | `plots/qualitative.{png,pdf}` | per-vertex error colour maps of test mesh 0, SIS (local) vs BCI, 1000 input points | `report` stage, from each run's `qualitative.npz` |
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
-| `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` (not a DVC stage) |
+| `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
 | `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
 
@@ -293,18 +354,22 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
     ap.add_argument("--data", type=Path, default=None, help="data root (sphere/, prepared/) for the spherical figure and quality table")
     ap.add_argument("--size", default=None, help="dataset size of the prepared data (tiny|small|full)")
     ap.add_argument("--sweeps", type=Path, default=None, help="also aggregate every sweep folder under this root")
-    ap.add_argument("--no-runs", action="store_true", help="only aggregate --sweeps")
+    ap.add_argument("--dvc-sweep", metavar="NAME", default=None,
+                    help="also aggregate the DVC experiments NAME, NAME-1, NAME-2, … (a queued sweep)")
+    ap.add_argument("--no-runs", action="store_true", help="only aggregate --sweeps / --dvc-sweep")
     ap.add_argument("--allow-missing", action="store_true", help="partial tables with 'missing' rows instead of an error")
     args = ap.parse_args(argv)
     if args.no_runs:
-        if args.sweeps is None:
-            ap.error("--no-runs needs --sweeps")
-        written = report_sweeps(args.sweeps, args.out)
+        if args.sweeps is None and args.dvc_sweep is None:
+            ap.error("--no-runs needs --sweeps or --dvc-sweep")
+        written = report_sweeps(args.sweeps, args.out) if args.sweeps is not None else []
     else:
         if (args.data is None) != (args.size is None):
             ap.error("--data and --size go together")
         written = report(args.runs, args.out, data_root=args.data, size=args.size,
                          strict=not args.allow_missing, sweeps_root=args.sweeps)
+    if args.dvc_sweep is not None:
+        written += report_dvc_sweep(args.dvc_sweep, args.out)
     for p in written:
         print(p)
     return written

@@ -570,19 +570,68 @@ def sweep_frame(sweep_dir: Path) -> tuple[pd.DataFrame, list[str]]:
     keep = all_keys if keyed and all(k == "overrides" for k in keyed) else swept
     rows = []
     for job, params, metrics in records:
-        m = metrics or {}
         row = {"sweep": sweep_dir.name, "job": job.name}
         row.update({k: params.get(k) for k in keep})
-        for key in SWEEP_METRICS:
-            row[key] = _num(m.get(key))
-        for p in SR_POINTS:
-            if p in (m.get("l2_mm_by_points") or {}):
-                row[f"l2_mm_{p}_points"] = sr_point_value(m, p)[0]
-        row["l2_mm_ci95"] = ci95(m.get("l2_mm_per_mesh"))
-        row["profile"] = profile_name(m)
-        row["status"] = "ok" if metrics is not None else MISSING
+        row.update(sweep_metric_columns(metrics))
         rows.append(row)
+    return _sweep_df(rows), swept
+
+
+def sweep_metric_columns(metrics: Mapping[str, Any] | None, status: str | None = None) -> dict[str, Any]:
+    """The metric columns of one sweep row (``status`` defaults to ok / missing)."""
+    m = metrics or {}
+    row: dict[str, Any] = {key: _num(m.get(key)) for key in SWEEP_METRICS}
+    for p in SR_POINTS:
+        if p in (m.get("l2_mm_by_points") or {}):
+            row[f"l2_mm_{p}_points"] = sr_point_value(m, p)[0]
+    row["l2_mm_ci95"] = ci95(m.get("l2_mm_per_mesh"))
+    row["profile"] = profile_name(m)
+    row["status"] = status or ("ok" if metrics is not None else MISSING)
+    return row
+
+
+def _sweep_df(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if len(df):
         df = df.dropna(axis=1, how="all")
-    return df, swept
+        df = df[[c for c in df.columns if c not in ("profile", "status")] + [c for c in ("profile", "status") if c in df]]
+    return df
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """One DVC experiment of a queued sweep: its name, commit, state, flat params and runs."""
+    name: str
+    rev: str
+    status: str                                   # ok | failed | queued | running | …
+    params: Mapping[str, Any]                     # flat params.yaml ("train.lr" → 0.001)
+    runs: Mapping[str, Mapping[str, Any] | None]  # "reconstruction/synth_face/sis" → metrics.json
+
+
+def dvc_sweep_frame(name: str, experiments: Sequence[Experiment]) -> tuple[pd.DataFrame, list[str]]:
+    """Aggregate a DVC experiment sweep → (one row per experiment × pipeline run, the swept keys).
+
+    Swept keys are the params.yaml leaves whose values differ between the experiments; the
+    pseudo-key ``run`` (task/dataset/method) tells the pipeline's runs apart. Runs whose
+    metrics.json is the same in every finished experiment were not rerun by the sweep (stages
+    outside ``dvc exp run``'s targets) and are left out. An experiment that has not finished
+    keeps one row with its state in ``status``.
+    """
+    import json
+
+    all_keys = sorted({k for e in experiments for k in e.params})
+    swept = [k for k in all_keys if len({repr(e.params.get(k)) for e in experiments}) > 1]
+    done = [e for e in experiments if e.status == "ok"]
+    run_names = sorted({r for e in done for r in e.runs})
+    if len(done) > 1:
+        run_names = [r for r in run_names
+                     if len({json.dumps(e.runs.get(r), sort_keys=True) for e in done}) > 1]
+    rows = []
+    for e in experiments:
+        base = {"sweep": name, "job": e.name, "rev": e.rev[:7], **{k: e.params.get(k) for k in swept}}
+        if e.status != "ok" or not run_names:
+            rows.append({**base, "run": None, **sweep_metric_columns(None, e.status if e.status != "ok" else MISSING)})
+            continue
+        for run in run_names:
+            rows.append({**base, "run": run, **sweep_metric_columns(e.runs.get(run))})
+    return _sweep_df(rows), swept

@@ -227,7 +227,7 @@ from hydra.core.hydra_config import HydraConfig
 def main(cfg):
     out = Path(HydraConfig.get().runtime.output_dir)
     per_mesh = [0.5, 0.7, 0.6]
-    m = {"l2_mm_mean": 0.6, "l2_mm_median": 0.6, "l2_mm_std": 0.08, "l2_mm_per_mesh": per_mesh,
+    m = {"l2_mm_mean": 0.6 + cfg.train.lr, "l2_mm_median": 0.6, "l2_mm_std": 0.08, "l2_mm_per_mesh": per_mesh,
          "decoder_params": 1000, "total_params": 2000, "continuous": True, "test_set_inference_s": 0.1,
          "profile": cfg.profile_name, "data": "procedural", "epochs": cfg.train.epochs}
     if cfg.task.name == "super_resolution":
@@ -321,3 +321,38 @@ def test_param_change_reruns_train_not_data(fake_pipeline):
     assert "train.epochs=3" in res.stdout
     metrics = json.loads((root / "results/runs/reconstruction/synth_face/sis/metrics.json").read_text())
     assert metrics["epochs"] == 3
+
+
+@pytest.mark.slow
+def test_queued_dvc_sweep_is_aggregated(fake_pipeline, tmp_path):
+    """`dvc exp run --queue -n <name> -S 'train.lr=a,b' <stage>` + `dvc queue start` → two
+    experiments; `benchmarks.report --dvc-sweep <name>` turns them into sweep_<name>.csv (one row
+    per experiment × run the sweep reran, the swept key as a column)."""
+    root, env, _ = fake_pipeline
+    _dvc("exp", "run", "--queue", "-n", "lrq", "-S", "train.lr=0.01,0.0001",
+         "train_reconstruction@synth_face-sis", cwd=root, env=env)
+    _dvc("queue", "start", "-j", "1", cwd=root, env=env)
+    deadline = time.monotonic() + 240
+    while time.monotonic() < deadline:
+        status = _dvc("queue", "status", cwd=root, env=env).stdout
+        if not any(f"lrq-{i}" in line and ("Queued" in line or "Running" in line)
+                   for line in status.splitlines() for i in (1, 2)):
+            break
+        time.sleep(2)
+    assert "Failed" not in status, status
+    out = tmp_path / "results"
+    res = subprocess.run([sys.executable, "-m", "benchmarks.report", "--no-runs", "--dvc-sweep", "lrq",
+                          "--out", str(out)], cwd=root, env=env, capture_output=True, text=True)
+    assert res.returncode == 0, res.stderr
+    import pandas as pd
+    df = pd.read_csv(out / "tables" / "sweep_lrq.csv")
+    assert sorted(df["job"].unique()) == ["lrq-1", "lrq-2"]
+    assert sorted(df["train.lr"].unique()) == [0.0001, 0.01]
+    assert list(df["run"]) == ["reconstruction/synth_face/sis"] * 2  # the SR run was not a target
+    assert (df["status"] == "ok").all()
+    assert df.set_index("train.lr")["l2_mm_mean"].to_dict() == pytest.approx({0.01: 0.61, 0.0001: 0.6001})
+    assert (out / "plots" / "sweep_lrq.png").is_file()
+    res = subprocess.run([sys.executable, "-m", "benchmarks.report", "--no-runs", "--dvc-sweep", "nope",
+                          "--out", str(tmp_path / "other")], cwd=root, env=env, capture_output=True, text=True)
+    assert res.returncode == 2 and "no DVC experiment named 'nope'" in res.stderr and "lrq-1" in res.stderr
+    assert not (tmp_path / "other").exists()
