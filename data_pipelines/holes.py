@@ -69,7 +69,10 @@ def _dp_triangulate(P: np.ndarray, nb_normal: np.ndarray, forbidden: np.ndarray)
         cost = W[ii, m] + W[m, kk] + area + 1e3 * scale * pen + 1e-3 * scale * (area <= 1e-12 * scale)
         if d < n - 1:
             cost = cost + np.where(forbidden[i, k], np.inf, 0.0)[:, None]
-        best = np.argmin(cost, axis=1)
+        # first index within round-off of the row minimum: a regular loop has many equal-area
+        # triangulations, and a plain argmin would choose among them by round-off
+        mn = cost.min(axis=1, keepdims=True)
+        best = np.argmax(cost <= mn + 1e-9 * (np.abs(np.where(np.isfinite(mn), mn, 0.0)) + scale), axis=1)
         W[i, k] = cost[np.arange(len(i)), best]
         arg[i, k] = m[np.arange(len(i)), best]
     tris = []
@@ -123,7 +126,7 @@ def _refine(X: list, T: np.ndarray, fixed_edges: set, h: float, max_rounds: int 
                 key = (min(u, v), max(u, v))
                 if key in fixed_edges or key in mid:
                     continue
-                if np.linalg.norm(P[u] - P[v]) > 1.4 * h:
+                if np.linalg.norm(P[u] - P[v]) > 1.4 * h * (1 + 1e-9):  # margins: ties → same choice after a rigid motion
                     mid[key] = None
         if not mid:
             break
@@ -152,7 +155,7 @@ def _refine(X: list, T: np.ndarray, fixed_edges: set, h: float, max_rounds: int 
             else:
                 new += [[mab, b, mbc]]
                 # quad a, mab, mbc, c: split along the shorter diagonal
-                if np.linalg.norm(np.asarray(X[a]) - X[mbc]) <= np.linalg.norm(np.asarray(X[mab]) - X[c]):
+                if np.linalg.norm(np.asarray(X[a]) - X[mbc]) <= np.linalg.norm(np.asarray(X[mab]) - X[c]) * (1 + 1e-9):
                     new += [[a, mab, mbc], [a, mbc, c]]
                 else:
                     new += [[a, mab, c], [mab, mbc, c]]
@@ -222,7 +225,7 @@ def _delaunay_flips(X: np.ndarray, T: np.ndarray, fixed_edges: set, max_passes: 
         und = set((np.minimum(he[:, 0], he[:, 1]) * nX + np.maximum(he[:, 0], he[:, 1])).tolist())
         used = np.zeros(t, dtype=bool)
         flipped = 0
-        for i in sel[np.argsort(-excess[sel])].tolist():
+        for i in sel[np.argsort(-np.round(excess[sel] * 1e9), kind="stable")].tolist():  # ties: index order
             fi, gi = f[i], g[i]
             ci, di = int(c[i]), int(d[i])
             ek = min(ci, di) * nX + max(ci, di)

@@ -29,7 +29,7 @@ import numpy as np
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.holes import fill_holes
 from data_pipelines.mesh_io import atomic_dir, read_mesh, save_json
-from data_pipelines.spherical import map_quality, spherical_map, theta_phi
+from data_pipelines.spherical import MAP_METHODS, map_quality, spherical_map, theta_phi
 from data_pipelines.topology import euler_characteristic, split_parts
 
 __all__ = ["ClosedPart", "Parameterization", "parameterize", "save_parameterization", "load_sphere",
@@ -189,7 +189,10 @@ def run(cfg) -> Path:
     labels = load_labels(get("labels"), len(V)) if get("labels") else None
     names = get("part_names")
     names = list(names) if names is not None else None
-    p = parameterize(V, F, labels, names, method=str(get("method", "auto")),
+    map_method = str(get("map_method", "auto"))
+    if map_method not in MAP_METHODS:
+        raise UserError(f"map_method: must be one of {', '.join(MAP_METHODS)}, got {map_method!r}")
+    p = parameterize(V, F, labels, names, method=map_method,
                      compare_below=int(get("compare_below", 2000)), where=str(mesh))
     save_parameterization(p, out)
     for q in p.quality:

@@ -109,6 +109,23 @@ def _solve_spd_block(K: sp.spmatrix, fixed: np.ndarray, values: np.ndarray) -> n
 # ----------------------------------------------------------------------------------------------
 # Choi–Lam–Lui linear spherical conformal map
 
+def _first_min(x: np.ndarray, rtol: float = 1e-9) -> int:
+    """Index of the first entry within ``rtol`` (relative to the value range) of the minimum.
+
+    A plain argmin picks among tied entries (the many congruent faces of a cylinder or an
+    icosphere) by round-off, so a rigid motion of the input would change the result.
+    """
+    finite = x[np.isfinite(x)]
+    tol = rtol * max(float(np.abs(finite).max()) if len(finite) else 0.0, 1e-300)
+    return int(np.flatnonzero(x <= x.min() + tol)[0])
+
+
+def _stable_order(x: np.ndarray, rtol: float = 1e-9) -> np.ndarray:
+    """Ascending order of ``x`` with values equal up to ``rtol`` (of the range) kept in index order."""
+    scale = max(float(np.abs(x).max()), 1e-300)
+    return np.argsort(np.round(x / (rtol * scale)), kind="stable")
+
+
 def big_triangle_candidates(V: np.ndarray, F: np.ndarray, k: int = 4) -> list[int]:
     """Big-triangle face ids to try, best first.
 
@@ -121,10 +138,10 @@ def big_triangle_candidates(V: np.ndarray, F: np.ndarray, k: int = 4) -> list[in
     s = L.sum(1, keepdims=True)
     r = np.abs(L / s - 1.0 / 3.0).sum(1)
     area = _face_areas(V, F)
-    out = [int(np.argmin(r))]
+    out = [_first_min(r)]
     nbig = max(1, int(np.ceil(0.1 * len(F))))
-    big = np.argsort(-area, kind="stable")[:nbig]
-    for f in big[np.argsort(r[big], kind="stable")][:k]:
+    big = _stable_order(-area)[:nbig]
+    for f in big[_stable_order(r[big])][:k]:
         if int(f) not in out:
             out.append(int(f))
     if int(big[0]) not in out:
@@ -204,7 +221,7 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
     # balance the big triangle against the southernmost face (dilation z ↦ λz)
     sumabs = np.abs(z)[F].sum(1)
     sumabs[big_face] = np.inf
-    f_in = int(np.argmin(sumabs))
+    f_in = _first_min(sumabs)
     zb = z[p]
     n_side = np.mean(np.abs(zb - np.roll(zb, 1)))
     w_in = 1.0 / np.conj(z[F[f_in]])                  # projection of S from the south pole = 1/conj(z)
@@ -216,7 +233,7 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
     # matrix) can fold faces that the north step had right: keep a correction only when it has no
     # more flipped faces than the north-step map (whose planar step has positive-weight rows
     # almost everywhere), else the north-step map itself.
-    order = np.argsort(S[:, 2], kind="stable")
+    order = _stable_order(S[:, 2])
     best, best_flips = S, _flip_count(S, F)
     for frac in (south_fraction, min(0.5, 5 * south_fraction)):
         nfix = max(int(round(n * frac)), 3)
@@ -388,6 +405,9 @@ def _angle_error(V, F, S) -> float:
     return float(np.degrees(np.abs(_corner_angles(S, F) - _corner_angles(V, F))).mean())
 
 
+MAP_METHODS = ("auto", "choi", "cmcf")
+
+
 def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool = True,
                   compare_below: int = 2000, max_triangles: int = 6) -> SphereMap:
     """Map a closed genus-0 mesh to the unit sphere; see the module docstring.
@@ -400,7 +420,7 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
     t0 = time.perf_counter()
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
-    if method not in ("auto", "choi", "cmcf"):
+    if method not in MAP_METHODS:
         raise ValueError(f"method must be auto, choi or cmcf, got {method!r}")
     if mass_faces is None:
         mf = np.arange(len(F))

@@ -135,3 +135,22 @@ def test_bad_inputs(tmp_path):
     assert not (tmp_path / "o").exists()
     with pytest.raises(UserError, match="sphere map not found"):
         load_sphere(tmp_path / "o")
+
+
+def test_map_method_override_through_hydra(tmp_path):
+    """`map_method=cmcf` is a plain override of conf/parameterize.yaml (not the method group)."""
+    from hydra import compose, initialize_config_dir
+
+    V, F = two_parts()
+    write_ply(tmp_path / "t.ply", V, F)
+    with initialize_config_dir(config_dir=str(REPO / "conf"), version_base=None):
+        cfg = compose("parameterize", overrides=[f"mesh={tmp_path / 't.ply'}", f"out={tmp_path / 'out'}",
+                                                 "map_method=cmcf"])
+        bad = compose("parameterize", overrides=[f"mesh={tmp_path / 't.ply'}", f"out={tmp_path / 'bad'}",
+                                                 "map_method=tutte"])
+    run(cfg)
+    quality = json.loads((tmp_path / "out" / "quality.json").read_text())
+    assert all(q["method"].startswith("cmcf") for q in quality), [q["method"] for q in quality]
+    with pytest.raises(UserError, match="map_method: must be one of auto, choi, cmcf, got 'tutte'"):
+        run(bad)
+    assert not (tmp_path / "bad").exists()
