@@ -91,12 +91,17 @@ def method_name(cfg: DictConfig) -> str:
 
 def build_model(cfg: DictConfig, data: RunData, build_method=None):
     """(model, context): cfg.method instantiated with the template context (``build_method(cfg, data)`` in tests)."""
-    if build_method is not None:
-        return build_method(cfg, data), None
-    from methods import build_method as instantiate_method
+    from methods.base import check_task
 
-    ctx = build_context(data, cfg)
-    return instantiate_method(cfg.method, ctx), ctx
+    if build_method is not None:
+        model, ctx = build_method(cfg, data), None
+    else:
+        from methods import build_method as instantiate_method
+
+        ctx = build_context(data, cfg)
+        model = instantiate_method(cfg.method, ctx)
+    check_task(model, str(cfg.task.name))
+    return model, ctx
 
 
 def is_trainable(model: torch.nn.Module) -> bool:

@@ -59,8 +59,14 @@ def build_commands(cfg: DictConfig) -> dict[str, str]:
     """The commands that build each input of a run (what DVC runs in the pipeline)."""
     prep = str(cfg.paths.prepared)
     labels = f" labels={prep}/labels.npy" if cfg.dataset.get("parts") else ""
+    root = ""
+    if "root" in cfg.dataset.keys():   # real data: prepare needs the download folder (keys(): also when ???)
+        from omegaconf import OmegaConf
+
+        given = OmegaConf.select(cfg, "dataset.root", throw_on_missing=False)
+        root = f" dataset.root={given if given not in (None, '???') else '<download folder>'}"
     return {
-        "prepare": f"python -m data_pipelines.prepare dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}",
+        "prepare": f"python -m data_pipelines.prepare dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}{root}",
         "parameterize": f"python -m data_pipelines.parameterize mesh={prep}/template.ply out={cfg.paths.sphere}{labels}",
         "hierarchy": f"python -m data_pipelines.hierarchy mesh={prep}/template.ply out={cfg.paths.hierarchy}",
     }
@@ -80,6 +86,27 @@ def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> Path:
     return p
 
 
+# where the raw data came from, not what was prepared: moving the downloads changes nothing
+_ORIGIN_KEYS = ("root", "template", "labels", "files")
+
+
+def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) -> None:
+    """Refuse prepared data built with other ``dataset.*`` values than the run's config (another
+    seed, part count, split, …: same folder name, different data)."""
+    from omegaconf import OmegaConf
+
+    built = manifest.get("dataset")
+    if not isinstance(built, dict):
+        return
+    want = OmegaConf.to_container(cfg.dataset, resolve=True, throw_on_missing=False)
+    diff = [f"dataset.{k}: {built[k]!r} (prepared) vs {want[k]!r} (now)" for k in sorted(want)
+            if k in built and k not in _ORIGIN_KEYS and built[k] != want[k]]
+    if diff:
+        raise UserError(f"{Path(prepared_dir) / 'manifest.json'}: prepared with other dataset settings "
+                        f"({'; '.join(diff)}); {_build_hint('prepare', cfg)} into another paths.data, "
+                        "or use the settings it was prepared with")
+
+
 def load_run_data(cfg: DictConfig) -> RunData:
     """Load the prepared dataset, sphere map and hierarchy named by ``cfg.paths``."""
     prepared_dir = _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)
@@ -90,6 +117,7 @@ def load_run_data(cfg: DictConfig) -> RunData:
     from data_pipelines.prepared import dense_ground_truth, load_prepared
 
     prep = load_prepared(prepared_dir)
+    check_prepared_matches(getattr(prep, "manifest", {}) or {}, cfg, prepared_dir)
     sph = load_sphere(sphere_dir)
     hier = load_hierarchy(hier_dir)
     V = np.asarray(prep.template_V, dtype=np.float64)

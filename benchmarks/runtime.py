@@ -172,3 +172,43 @@ def environment_info(device: torch.device) -> dict[str, Any]:
         info["cuda_device"] = torch.cuda.get_device_name(device)
         info["cuda"] = torch.version.cuda
     return info
+
+
+# -- Hydra's run files, written only once the run folder is accepted ---------------------------
+DEFERRED_SUBDIR_ENV = "SISBENCH_HYDRA_OUTPUT_SUBDIR"
+
+
+def defer_hydra_output_subdir(argv: list[str]) -> list[str]:
+    """Hydra writes ``<run dir>/.hydra/`` before the task function runs, i.e. before ``train`` can
+    refuse a folder that holds another run — which would overwrite that run's saved config. Turn
+    Hydra's writing off (``hydra.output_subdir=null``) and remember the sub-folder in the
+    environment (inherited by joblib and submitit workers) for ``save_hydra_files``; a user's
+    own ``hydra.output_subdir=…`` is left alone."""
+    if any(a.lstrip("+~").startswith("hydra.output_subdir") for a in argv):
+        return list(argv)
+    os.environ[DEFERRED_SUBDIR_ENV] = ".hydra"
+    argv = list(argv)
+    # beside the other overrides: argparse takes Hydra's positional overrides as one run of args
+    at = next((i for i, a in enumerate(argv) if "=" in a and not a.startswith("-")), len(argv))
+    return argv[:at] + ["hydra.output_subdir=null"] + argv[at:]
+
+
+def save_hydra_files(cfg: DictConfig, out: Path) -> None:
+    """Write Hydra's ``config.yaml``, ``hydra.yaml`` and ``overrides.yaml`` into the accepted run
+    folder (what Hydra would have written; atomically), when ``defer_hydra_output_subdir`` ran."""
+    from hydra.core.hydra_config import HydraConfig
+
+    subdir = os.environ.get(DEFERRED_SUBDIR_ENV)
+    if not subdir or not HydraConfig.initialized():
+        return
+    hc = HydraConfig.get()
+    if hc.output_subdir is not None:
+        return
+    target = Path(out) / subdir
+    target.mkdir(parents=True, exist_ok=True)
+    task_cfg = OmegaConf.create(OmegaConf.to_container(cfg, resolve=False))
+    files = {"config.yaml": task_cfg, "hydra.yaml": OmegaConf.create({"hydra": OmegaConf.to_container(hc, resolve=False)}),
+             "overrides.yaml": OmegaConf.create(list(hc.overrides.task))}
+    for name, node in files.items():
+        with atomic_path(target / name) as tmp:
+            OmegaConf.save(node, tmp)

@@ -49,11 +49,13 @@ from benchmarks.runtime import (
     config_diff,
     config_for_fingerprint,
     ensure_writable_dir,
+    defer_hydra_output_subdir,
     environment_info,
     fingerprint,
     load_checkpoint,
     rng_state,
     save_checkpoint,
+    save_hydra_files,
     seed_everything,
     select_device,
     set_determinism,
@@ -135,6 +137,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     ensure_writable_dir(out)
     attach_log_file(out / "train.log")
     _check_run_dir(out, cfg)
+    save_hydra_files(cfg, out)
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))
     data = data if data is not None else load_run_data(cfg)
@@ -294,8 +297,13 @@ def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None)
 
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 @report_user_errors
-def main(cfg: DictConfig) -> None:
+def _hydra_main(cfg: DictConfig) -> None:
     train(cfg)
+
+
+def main() -> None:
+    sys.argv = [sys.argv[0]] + defer_hydra_output_subdir(sys.argv[1:])
+    _hydra_main()
 
 
 if __name__ == "__main__":

@@ -26,10 +26,16 @@ from torch import nn
 from data_pipelines.errors import UserError
 
 
+TASKS = ("reconstruction", "super_resolution")
+
+
 class MeshMethod(nn.Module):
     continuous: bool = False
     method_name: str = "method"
     budget_target: int | None = None
+    # what encode() reads: the whole mesh (reconstruction) or the sparse input points of a
+    # super-resolution batch; a method used for another task would be scored on the wrong input
+    tasks: tuple[str, ...] = ("reconstruction",)
 
     def __init__(self, context, name: str | None = None, family: str | None = None):
         super().__init__()
@@ -93,6 +99,16 @@ class MeshMethod(nn.Module):
         if not torch.isfinite(x).all():
             raise UserError(f"{self.method_name}: batch 'x' contains NaN or Inf")
         return x.float()
+
+
+def check_task(model: nn.Module, task: str) -> None:
+    """Refuse a method for a task it does not implement (``tasks``; classes without it: any)."""
+    tasks = getattr(model, "tasks", None)
+    if tasks is None or task in tasks:
+        return
+    name = getattr(model, "method_name", type(model).__name__)
+    raise UserError(f"method {name}: does not do task={task} (its tasks: {', '.join(tasks)}); "
+                    f"use task={tasks[0]}" + (" or another method" if len(tasks) == 1 else ""))
 
 
 def query_sr(query: dict, name: str) -> tuple[torch.Tensor, torch.Tensor]:

@@ -21,6 +21,7 @@ class BCI(MeshMethod):
     continuous = True
     trainable = False
     method_name = "bci"
+    tasks = ("super_resolution",)
 
     def __init__(self, context, name: str | None = None, family: str | None = None, space: str = "metric"):
         super().__init__(context, name, family)

@@ -54,7 +54,10 @@ MAX_WIDTH = 8192
 def resolve_target(family: str, budget: int | None = None, scale: float = 1.0) -> int | None:
     """The decoder (or total) parameter target: ``params.budget`` if set, else paper × scale."""
     if budget is not None:
-        b = int(budget)
+        try:
+            b = int(budget)
+        except (TypeError, ValueError):
+            raise UserError(f"params.budget: must be a positive integer, got {budget!r}") from None
         if b <= 0:
             raise UserError(f"params.budget: must be a positive integer, got {budget}")
         return b
@@ -153,7 +156,8 @@ def _check(method: str, count: int, target: int, smallest: int, largest: int) ->
         return
     if target * (1 + TOLERANCE) < smallest:
         raise UserError(f"params.budget: {target} is below the smallest possible {method} decoder "
-                        f"({smallest} parameters at width 1)")
+                        f"({smallest} parameters at width 1); raise params.budget or params.budget_scale "
+                        "(profile=paper: the paper's budgets)")
     if target * (1 - TOLERANCE) > largest:
         raise UserError(f"params.budget: {target} is above the largest {method} decoder the solver "
                         f"considers ({largest} parameters)")

@@ -43,6 +43,7 @@ FUSIONS = ("paper", "none", "mixer")
 class SISLocal(MeshMethod):
     continuous = True
     method_name = "sis_local"
+    tasks = ("super_resolution",)
 
     def __init__(self, context, name: str | None = None, family: str | None = None, fusion: str = "paper", feat: int = 64, n_freqs: int = 10,
                  fourier_scale: str = "pi", depths: Sequence[int] | None = None,

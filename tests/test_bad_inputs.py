@@ -168,6 +168,18 @@ def case_interrupted_before_checkpoint(tmp):
     return (lambda: evaluate(cfg)), _run_outputs(run)
 
 
+def case_prepared_other_settings(tmp):
+    import json
+
+    root = _run_inputs(tmp)
+    mpath = next((root / "prepared").iterdir()) / "manifest.json"
+    manifest = json.loads(mpath.read_text())
+    manifest["dataset"] = {"seed": 0, "root": "/where/the/downloads/were"}   # what prepare records
+    mpath.write_text(json.dumps(manifest))
+    call, out = _train(tmp, "dataset.seed=1", data_root=root)
+    return call, _run_outputs(out)
+
+
 def case_sphere_mismatch(tmp):
     from data_pipelines.prepared import save_npz_deterministic
 
@@ -244,6 +256,12 @@ CASES: dict[str, Case] = {
     "impossible_budget": Case("train", "params.budget=100 for sis",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "params.budget=100")),
         r"params\.budget: 100 is below the smallest possible sis decoder"),
+    "method_task_mismatch": Case("train", "method=bci task=reconstruction (bci reads the sparse input points)",
+        lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "method=bci", "task=reconstruction")),
+        r"method bci: does not do task=reconstruction \(its tasks: super_resolution\); use task=super_resolution"),
+    "prepared_other_settings": Case("train", "data prepared with dataset.seed=0, run with dataset.seed=1",
+        lambda t: case_prepared_other_settings(t),
+        r"manifest\.json: prepared with other dataset settings \(dataset\.seed: 0 \(prepared\) vs 1 \(now\)\)"),
     "unknown_precision": Case("train", "train.precision=fp8",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "train.precision=fp8")),
         r"train\.precision='fp8': unknown value \(use one of fp32, bf16\)"),
@@ -313,6 +331,22 @@ def test_cli_user_error_is_one_line_exit_2(tmp_path):
     last = r.stderr.strip().splitlines()[-1]
     assert re.fullmatch(r"error: .*nowhere/prepared/synth_face-tiny: prepared dataset not found .*", last), last
     assert not (tmp_path / "run" / "metrics.json").exists() and not (tmp_path / "run" / "checkpoints").exists()
+
+
+def test_cli_refused_run_folder_keeps_its_hydra_files(tmp_path):
+    """A folder holding another config's run is refused before anything in it is rewritten —
+    Hydra's .hydra/ files included (benchmarks.train writes them only once the folder is accepted)."""
+    run, data = _copy_trained(tmp_path)
+    hydra_dir = run / ".hydra"
+    hydra_dir.mkdir()
+    for name in ("config.yaml", "hydra.yaml", "overrides.yaml"):
+        (hydra_dir / name).write_text(f"# the finished run's {name}\n")
+    before = snapshot([run])
+    r = _cli(tmp_path, "benchmarks.train", "profile=test", f"paths.data={data}", "train.epochs=1",
+             "train.lr=0.01", f"hydra.run.dir={run}")
+    assert r.returncode == 2, r.stderr
+    assert "holds a finished run of a different config (train.lr: 0.001 (folder) vs 0.01 (now))" in r.stderr
+    assert snapshot([run]) == before
 
 
 def test_cli_unknown_method_is_hydras_message_without_traceback(tmp_path):
