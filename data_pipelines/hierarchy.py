@@ -117,6 +117,12 @@ def _validate(V: np.ndarray, F: np.ndarray, where: str) -> tuple[np.ndarray, np.
     _, counts = np.unique(e, axis=0, return_counts=True)
     if (counts > 2).any():
         raise UserError(f"{where}: field 'face' is not manifold ({int((counts > 2).sum())} edges shared by more than two faces)")
+    from data_pipelines.topology import _degenerate_faces, _ids, check_part_topology
+
+    zero = _degenerate_faces(V, F)
+    if len(zero):   # quadrics of a zero-area face are undefined; the sphere map refuses it too
+        raise UserError(f"{where}: degenerate (zero-area) faces {_ids(zero)}")
+    check_part_topology(F, len(V), where)   # orientation and vertex-manifoldness, as parameterize
     return V, F
 
 

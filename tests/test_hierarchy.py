@@ -244,6 +244,15 @@ def test_bad_inputs_raise_user_error():
         H.build_hierarchy(V, F + 1)
     with pytest.raises(UserError, match="vertex"):
         H.build_hierarchy(np.full((4, 3), np.nan), F[:2] % 4)
+    Vz = V.copy()
+    a, b, c = F[7]
+    Vz[c] = 0.5 * (Vz[a] + Vz[b])                       # face 7 has zero area
+    with pytest.raises(UserError, match=r"degenerate \(zero-area\) faces 7"):
+        H.build_hierarchy(Vz, F)
+    Ff = F.copy()
+    Ff[3] = Ff[3, ::-1]                                  # one face wound the other way
+    with pytest.raises(UserError, match="inconsistent face orientation"):
+        H.build_hierarchy(V, Ff)
 
 
 def test_decimate_exact_target_on_multi_component():
