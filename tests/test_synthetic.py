@@ -214,6 +214,22 @@ def test_sequences_smooth(name):
         assert step < 0.4 * rng, (ds.sequence_names[s], step, rng)
 
 
+# Closest pair of frames (max-abs vertex difference), measured at tiny seed 0 (generator 3): face
+# 0.069 mm (seeds 0-5: ≥ 0.052 mm; a near-neutral frame of one sequence vs the end of another of
+# the same identity: the drift acts on the jaw and on 12.5 mm eyeballs, 1° ≈ 0.22 mm there), body
+# 2.2 mm (seeds 0-3: ≥ 2.2 mm; frames 0 / 1 of a sequence, where only the stance drift moves;
+# different sequences ≥ 19 mm apart). Thresholds ≈ 1/3 and 1/2 of that: far above float32 rounding
+# (~0.1 µm) and generator v2's bit-identical duplicates (palindromes, shared rest / neutral frames).
+@pytest.mark.parametrize("name, min_diff", [("synth_face", 2e-5), ("synth_body", 1e-3)])
+def test_no_duplicate_or_near_identical_frames(name, min_diff, face_tiny, body_tiny):
+    ds = face_tiny if name == "synth_face" else body_tiny
+    X = ds.frames()
+    assert len({x.tobytes() for x in X}) == len(X)  # every frame distinct (float32 bytes)
+    Y = X.reshape(len(X), -1).astype(np.float64)
+    closest = min(np.abs(Y[i + 1:] - Y[i]).max(1).min() for i in range(len(Y) - 1))
+    assert closest > min_diff, (name, closest)
+
+
 @pytest.mark.parametrize("size", ["tiny", "small"])
 def test_face_frames_fold_free(size):
     """At every sequence peak no face of the head turns over (jaw / fields are gentle enough)."""

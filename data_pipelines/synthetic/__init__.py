@@ -19,7 +19,7 @@ import numpy as np
 
 from data_pipelines.errors import UserError
 
-GENERATOR_VERSION = "2"  # 2: limb-aware decimation of synth_body (tiny 600 v)
+GENERATOR_VERSION = "3"  # 3: non-palindromic motions, per-sequence stance/gaze drift: no duplicate frames
 NAMES = ("synth_face", "synth_body")
 SIZES = ("tiny", "small", "full")
 

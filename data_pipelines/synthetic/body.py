@@ -13,7 +13,8 @@ ankles), so splitting by label (a face belongs to a part iff its 3 vertices do) 
 genus-0 parts whose cuts open one boundary loop per cut (torso: neck + 2 shoulders + 2 hips).
 
 Variation: subjects (height, limb lengths, girths: per-bone affine maps blended with the skinning
-weights) and motions (13 DFAUST-like sequences) posed by linear blend skinning. The skinning
+weights) and motions (13 DFAUST-like sequences, each with a per-sequence time warp and a slow
+stance drift, so no two frames coincide) posed by linear blend skinning. The skinning
 weights are a softmax of the per-bone signed distance of the rest position, so every frame is a
 continuous function of the rest-pose position (continuous ground truth at any surface point).
 """
@@ -533,7 +534,11 @@ def _fwd_axis(b):
 
 
 def motion_pose(name, t, cycles, amp):
-    """Local joint rotation vectors (J,3), hop height (m) and root offset (3,) at phase t ∈ [0,1]."""
+    """Local joint rotation vectors (J,3), hop height (m) and root offset (3,) at phase t ∈ [0,1].
+
+    Every motion starts and ends at the rest pose (t = 0, 1) and is symmetric under t → 1 − t, so
+    callers pass a warped phase (``BodyModel``: u = t**γ per sequence) to make it non-palindromic.
+    """
     env = np.sin(np.pi * t) ** 2
     ph = 2 * np.pi * cycles * t
     S = np.sin(ph)
@@ -625,14 +630,49 @@ def motion_pose(name, t, cycles, amp):
     return r, hop, off
 
 
+# Per-sequence time warp and stance drift. A motion alone is palindromic (frame i == frame n−1−i)
+# and returns to the exact rest pose at both ends, so every sequence of a subject would share its
+# first / last frame. The phase is warped, u = t**γ (γ ∈ TIME_WARP: slower onset, faster release),
+# and a slow stance drift is added to every motion: static joint rotations interpolated linearly
+# (in t) from a start stance to an end stance. Each drift angle starts anywhere in ±amp and moves
+# by 0.5–1 × amp (sign random, reflected to stay within ±amp), so a sequence's first and last
+# frames always differ. Amplitudes are a few degrees (a subject never stands exactly the same way
+# twice); the ankles undo the hip drift, so the feet stay flat on the ground.
+TIME_WARP = (1.15, 1.4)
+STANCE_JOINTS = np.array([1, 2, 3, 4, 5, 8, 11, 14])  # spine, chest, neck, head, shoulders, hips
+STANCE_AMP = np.radians([2.5, 2.0, 3.0, 4.0, 4.0, 4.0, 2.5, 2.5])  # per joint, per axis
+
+
+def draw_stance(rng, n_seq):
+    """(n_seq, 2, len(STANCE_JOINTS), 3) start / end stance rotation vectors (radians)."""
+    shape = (n_seq, len(STANCE_JOINTS), 3)
+    start = rng.uniform(-1.0, 1.0, shape)
+    step = rng.uniform(0.5, 1.0, shape) * rng.choice([-1.0, 1.0], shape)
+    step = np.where(np.abs(start + step) > 1.0, -step, step)  # reflected end stays within ±1
+    return np.stack([start, start + step], axis=1) * STANCE_AMP[None, None, :, None]
+
+
+def stance_pose(stance, t):
+    """Local joint rotation vectors (J,3) of a stance drift (2, len(STANCE_JOINTS), 3) at time t."""
+    r = np.zeros((len(J_REST), 3))
+    r[STANCE_JOINTS] = (1.0 - t) * stance[0] + t * stance[1]
+    for hp, an in ((11, 13), (14, 16)):  # no knee drift: R(d) R(−d) = I keeps the foot level
+        r[an] -= r[hp]
+    return r
+
+
 class BodyModel:
     """Subject shape + LBS posing of the body template; see the module docstring."""
 
-    def __init__(self, V, F, subjects, seq_subject, seq_motion, seq_len, seq_amp, seq_cycles):
+    def __init__(self, V, F, subjects, seq_subject, seq_motion, seq_len, seq_amp, seq_cycles,
+                 seq_gamma=None, seq_stance=None):
         self.V, self.F = V, F
         self.subjects = subjects
         self.seq_subject, self.seq_motion, self.seq_len = seq_subject, seq_motion, seq_len
         self.seq_amp, self.seq_cycles = seq_amp, seq_cycles
+        n_seq = len(seq_len)
+        self.seq_gamma = np.ones(n_seq) if seq_gamma is None else seq_gamma
+        self.seq_stance = np.zeros((n_seq, 2, len(STANCE_JOINTS), 3)) if seq_stance is None else seq_stance
         self._subject_cache = {}
         self._vertex_query = self.prepare_points(V, None)
         self.frame_sequence = self.frame_index = None
@@ -670,7 +710,9 @@ class BodyModel:
         s = int(self.frame_sequence[i])
         t = self.frame_index[i] / max(self.seq_len[s] - 1, 1)
         L, Js = self.subject_shape(int(self.seq_subject[s]))
-        rot, hop, off = motion_pose(MOTIONS[int(self.seq_motion[s])], t, self.seq_cycles[s], self.seq_amp[s])
+        u = t ** self.seq_gamma[s]  # monotone warp of the motion phase (non-palindromic)
+        rot, hop, off = motion_pose(MOTIONS[int(self.seq_motion[s])], u, self.seq_cycles[s], self.seq_amp[s])
+        rot = rot + stance_pose(self.seq_stance[s], t)
         n = len(J_REST)
         Rg = np.empty((n, 3, 3))
         X = np.empty((n, 3))
@@ -724,8 +766,12 @@ def make_body(size: str, seed: int, parts: int = 6) -> SyntheticDataset:
     seq_len = rng.integers(lo, hi + 1, n_seq).astype(np.int64)
     seq_amp = rng.uniform(0.8, 1.15, n_seq)
     seq_cycles = np.maximum(1, np.round(seq_len / 75.0)).astype(np.float64)
+    # drawn after all the above, so the other per-sequence parameters keep their values
+    seq_gamma = rng.uniform(*TIME_WARP, n_seq)
+    seq_stance = draw_stance(rng, n_seq)
     frame_sequence, frame_index = sequence_layout(seq_len)
-    model = BodyModel(V, F, subjects, seq_subject, seq_motion, seq_len, seq_amp, seq_cycles)
+    model = BodyModel(V, F, subjects, seq_subject, seq_motion, seq_len, seq_amp, seq_cycles,
+                      seq_gamma, seq_stance)
     model.frame_sequence, model.frame_index = frame_sequence, frame_index
     names = [f"subject{int(k):02d}/{MOTIONS[int(m)]}" for k, m in zip(seq_subject, seq_motion)]
     part_names = PARTS10 if parts == 10 else PARTS6

@@ -12,9 +12,10 @@ chin, ears; neck stretched along a tilted axis). Metres, y up, z forward (the fa
 
 Variation: identities (symmetric random low-frequency Fourier offsets ≈ 5–10 mm + a small scale),
 expressions (localised Gaussian displacement fields, a jaw rotation about a hinge with smooth
-weight falloff, eyeball gaze rotation) with an intensity that rises and falls smoothly over each
-sequence. All fields are functions of the rest position (eyes: rigid per component), so the
-model can be evaluated at any template surface point.
+weight falloff, eyeball gaze rotation) with an intensity that rises and falls smoothly (and
+asymmetrically) over each sequence, plus a slow per-sequence gaze / jaw drift, so the neutral
+first and last frames differ. All fields are functions of the rest position (eyes: rigid per
+component), so the model can be evaluated at any template surface point.
 """
 from __future__ import annotations
 
@@ -306,8 +307,29 @@ def _expression_defs(lm):
         "mouth_up": ([(L, 0.015, [0.0, 0.008, 0.0]), (R, 0.015, [0.0, 0.008, 0.0]), (lm["mouth"] + up, 0.014, [0.0, 0.004, 0.0])], 0.0, 0.0),
     }
     # jaw angles × 0.64: larger openings fold the skin under the chin (no flipped face at any
-    # sequence peak: tiny/small seeds 0-1, full seeds 0-7)
+    # sequence peak: tiny/small seeds 0-1, full seeds 0-7; also with the ≤ 1° jaw drift added)
     return [(d[k][0], 0.64 * d[k][1], d[k][2]) for k in EXPRESSIONS]
+
+
+# Per-sequence time warp and neutral drift. sin²(πt) is symmetric under t → 1 − t and 0 at both
+# ends, so a sequence would be palindromic and every sequence of an identity would share its
+# neutral first / last frame. The expression / gaze phase is warped, u = t**γ (γ ∈ TIME_WARP:
+# slower onset, faster release), and a small drift of gaze yaw, gaze pitch and jaw angle is
+# interpolated linearly (in t) from a start to an end value: each starts anywhere in its range
+# (centre ± half-width) and moves by 0.5–1 × the half-width (sign random, reflected to stay in the
+# range), so first and last frames always differ. The jaw drift only opens (0–1°): a closing jaw
+# would push the lips into each other; the peaks stay fold-free (see ``_expression_defs``).
+TIME_WARP = (1.15, 1.4)
+DRIFT_CENTRE = np.radians([0.0, 0.0, 0.5])  # gaze yaw, gaze pitch, jaw
+DRIFT_HALF = np.radians([2.0, 1.5, 0.5])
+
+
+def _draw_drift(rng, n_seq):
+    """(n_seq, 2, 3) start / end (gaze yaw, gaze pitch, jaw) drift angles (radians)."""
+    start = rng.uniform(-1.0, 1.0, (n_seq, 3))
+    step = rng.uniform(0.5, 1.0, (n_seq, 3)) * rng.choice([-1.0, 1.0], (n_seq, 3))
+    step = np.where(np.abs(start + step) > 1.0, -step, step)  # reflected end stays within ±1
+    return DRIFT_CENTRE + np.stack([start, start + step], axis=1) * DRIFT_HALF
 
 
 def _identity_field_params(rng, n_terms=10):
@@ -325,13 +347,17 @@ def _fourier(P, omega, amp, phase):
 class FaceModel:
     """Deformation model of synth_face; see the module docstring."""
 
-    def __init__(self, size, V, F, comp, lm, identities, seq_expr, seq_id, seq_len, seq_peak, seq_gaze):
+    def __init__(self, size, V, F, comp, lm, identities, seq_expr, seq_id, seq_len, seq_peak, seq_gaze,
+                 seq_gamma=None, seq_drift=None):
         self.V, self.F, self.comp, self.lm = V, F, comp, lm
         self.face_comp = comp[F[:, 0]]
         self.identities = identities
         self.expr = _expression_defs(lm)
         self.seq_expr, self.seq_id, self.seq_len = seq_expr, seq_id, seq_len
         self.seq_peak, self.seq_gaze = seq_peak, seq_gaze
+        n_seq = len(seq_len)
+        self.seq_gamma = np.ones(n_seq) if seq_gamma is None else seq_gamma
+        self.seq_drift = np.zeros((n_seq, 2, 3)) if seq_drift is None else seq_drift
         self.centre = np.array([0.0, 0.0, 0.0])
         self.eye_centres = np.array([lm["eye_left"], lm["eye_right"]])
         self._vertex_query = self.prepare_points(V, None, comp)
@@ -381,7 +407,9 @@ class FaceModel:
     def deform(self, q, i):
         s = int(self.frame_sequence[i])
         t = self.frame_index[i] / max(self.seq_len[s] - 1, 1)
-        intensity = self.seq_peak[s] * np.sin(np.pi * t) ** 2
+        drift_yaw, drift_pitch, drift_jaw = (1.0 - t) * self.seq_drift[s, 0] + t * self.seq_drift[s, 1]
+        u = t ** self.seq_gamma[s]  # monotone warp of the expression / gaze phase (non-palindromic)
+        intensity = self.seq_peak[s] * np.sin(np.pi * u) ** 2
         e, k = int(self.seq_expr[s]), int(self.seq_id[s])
         P, head = q["P"], q["head"]
         lm = self.lm
@@ -390,7 +418,7 @@ class FaceModel:
             cache[k] = self.identity_offset(P, k)
         X = P + cache[k]
         X = X + intensity * q["expr"][e]
-        jaw = self.expr[e][1] * intensity
+        jaw = self.expr[e][1] * intensity + drift_jaw
         if jaw:
             piv = lm["jaw_pivot"] + self.identity_offset(lm["jaw_pivot"][None], k)[0]
             R = rotation_matrix([jaw, 0.0, 0.0])  # +x rotation: chin moves down/back
@@ -398,8 +426,8 @@ class FaceModel:
             X = X + q["jaw"][:, None] * (Y - X)
         # eyes: rigid gaze rotation about the rest centre, then follow the identity offset
         yaw_amp, yaw_cycles, pitch_bias = self.seq_gaze[s]
-        yaw = yaw_amp * np.sin(2 * np.pi * yaw_cycles * t) * np.sin(np.pi * t)
-        pitch = self.expr[e][2] * intensity + pitch_bias * np.sin(np.pi * t) ** 2
+        yaw = yaw_amp * np.sin(2 * np.pi * yaw_cycles * u) * np.sin(np.pi * u) + drift_yaw
+        pitch = self.expr[e][2] * intensity + pitch_bias * np.sin(np.pi * u) ** 2 + drift_pitch
         Rg = rotation_matrix([0.0, yaw, 0.0]) @ rotation_matrix([-pitch, 0.0, 0.0])
         for j in (1, 2):
             m = q["comp"] == j
@@ -424,8 +452,12 @@ def make_face(size: str, seed: int) -> SyntheticDataset:
     seq_peak = rng.uniform(0.75, 1.25, n_seq)
     seq_gaze = np.stack([rng.uniform(0.0, 0.35, n_seq), rng.integers(1, 3, n_seq).astype(float),
                          rng.uniform(-0.1, 0.1, n_seq)], 1)
+    # drawn after all the above, so the other per-sequence parameters keep their values
+    seq_gamma = rng.uniform(*TIME_WARP, n_seq)
+    seq_drift = _draw_drift(rng, n_seq)
     frame_sequence, frame_index = sequence_layout(seq_len)
-    model = FaceModel(size, V, F, comp, lm, identities, seq_expr, seq_id, seq_len, seq_peak, seq_gaze)
+    model = FaceModel(size, V, F, comp, lm, identities, seq_expr, seq_id, seq_len, seq_peak, seq_gaze,
+                      seq_gamma, seq_drift)
     model.frame_sequence, model.frame_index = frame_sequence, frame_index
     names = [f"id{int(k):02d}/{EXPRESSIONS[int(e)]}" for k, e in zip(seq_id, seq_expr)]
     params = {
