@@ -123,6 +123,37 @@ def check_fingerprint(ck: dict, cfg: DictConfig, path: Path) -> None:
         )
 
 
+def data_identity(data: RunData) -> dict[str, str]:
+    """What a run was trained on: the prepared files' sha256 (manifest) and the sphere map's."""
+    import hashlib
+
+    ident = {name: str(sha) for name, sha in sorted((data.manifest.get("files") or {}).items())}
+    ident["sphere"] = hashlib.sha256(np.ascontiguousarray(data.sphere, dtype=np.float64).tobytes()).hexdigest()
+    return ident
+
+
+def check_run_data(out: Path, data: RunData) -> None:
+    """Refuse a run folder whose run was trained on other data (same config, other ``paths.data``
+    or a rebuilt dataset): resuming or re-scoring it would mix two datasets."""
+    import json
+
+    run_json = Path(out) / "run.json"
+    if not run_json.is_file():
+        return
+    try:
+        prev = json.loads(run_json.read_text()).get("data")
+    except Exception:
+        raise UserError(f"{run_json}: unreadable; remove the folder or choose another hydra.run.dir") from None
+    if not prev:
+        return
+    now = data_identity(data)
+    differ = sorted(k for k in set(prev) | set(now) if prev.get(k) != now.get(k))
+    if differ:
+        raise UserError(f"{out}: holds a run trained on other data ({', '.join(differ)} differ from "
+                        f"{data.manifest.get('folder') or 'the prepared dataset'}); choose another "
+                        "hydra.run.dir (or out_dir) or delete that folder")
+
+
 def labels(cfg: DictConfig, data: RunData) -> dict[str, Any]:
     return {
         "dataset": str(cfg.dataset.name),
@@ -279,6 +310,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))
     data = data if data is not None else load_run_data(cfg)
+    check_run_data(out, data)
     seed_everything(int(cfg.seed))
     model, ctx = build_model(cfg, data, build_method)
     model = model.to(device)

@@ -37,6 +37,8 @@ from benchmarks.evaluate import (
     attach_log_file,
     build_model,
     check_fingerprint,
+    check_run_data,
+    data_identity,
     evaluate_model,
     is_trainable,
     labels,
@@ -121,8 +123,9 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
             )
 
 
-def _write_run_json(out: Path, cfg: DictConfig, status: str) -> None:
-    save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg)})
+def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData) -> None:
+    save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
+                                 "data": data_identity(data)})
 
 
 # ------------------------------------------------------------------------------- training
@@ -141,11 +144,12 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))
     data = data if data is not None else load_run_data(cfg)
+    check_run_data(out, data)
     seed_everything(int(cfg.seed))
     model, ctx = build_model(cfg, data, build_method)
     model = model.to(device)
     if not is_trainable(model):
-        _write_run_json(out, cfg, "running")     # trainable: _fit writes it once a checkpoint to resume is read
+        _write_run_json(out, cfg, "running", data)     # trainable: _fit writes it once a checkpoint to resume is read
 
     info: dict[str, Any] = {}
     extra: dict[str, Any] = {}
@@ -176,7 +180,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     timing["epochs_s"] = info.get("epoch_times", [])
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)
-    _write_run_json(out, cfg, "finished")
+    _write_run_json(out, cfg, "finished", data)
     log.info("done: L2 %.4f mm (median %.4f), %s", metrics["l2_mm_mean"], metrics["l2_mm_median"], out)
     return metrics
 
@@ -217,7 +221,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
                 "raise train.epochs or use another hydra.run.dir"
             )
         log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
-    _write_run_json(out, cfg, "running")
+    _write_run_json(out, cfg, "running", data)
 
     progress = progress_enabled(cfg)
     stop_after = tc.get("stop_after_epoch")

@@ -180,6 +180,23 @@ def case_prepared_other_settings(tmp):
     return call, _run_outputs(out)
 
 
+def case_run_on_other_data(tmp):
+    """The same config pointed (paths.data) at a dataset whose train split differs."""
+    import json
+
+    from data_pipelines.mesh_io import save_npy, sha256_file
+
+    run, _ = _copy_trained(tmp)
+    other = _run_inputs(tmp / "other")
+    prep = next((other / "prepared").iterdir())
+    save_npy(prep / "train.npy", np.load(prep / "train.npy") + np.float32(1e-3))
+    manifest = json.loads((prep / "manifest.json").read_text())
+    manifest["files"]["train.npy"] = sha256_file(prep / "train.npy")
+    (prep / "manifest.json").write_text(json.dumps(manifest))
+    call, _ = _train(tmp, "train.epochs=1", data_root=other, out=run)
+    return call, _run_outputs(run)
+
+
 def case_sphere_mismatch(tmp):
     from data_pipelines.prepared import save_npz_deterministic
 
@@ -262,6 +279,8 @@ CASES: dict[str, Case] = {
     "prepared_other_settings": Case("train", "data prepared with dataset.seed=0, run with dataset.seed=1",
         lambda t: case_prepared_other_settings(t),
         r"manifest\.json: prepared with other dataset settings \(dataset\.seed: 0 \(prepared\) vs 1 \(now\)\)"),
+    "run_on_other_data": Case("train (resume)", "a finished run's folder, same config, paths.data with another train split",
+        case_run_on_other_data, r"run: holds a run trained on other data \(train\.npy differ from "),
     "unknown_precision": Case("train", "train.precision=fp8",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "train.precision=fp8")),
         r"train\.precision='fp8': unknown value \(use one of fp32, bf16\)"),
