@@ -19,6 +19,7 @@ stderr, exit 2, and no output directory.
 """
 from __future__ import annotations
 
+import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -64,6 +65,11 @@ class Parameterization:
     parts: list                 # list[ClosedPart]
 
 
+# template edges shorter than this on the unit sphere: a float32 decoder can hardly tell their
+# vertices apart, and det(s_i, s_j, s_k) of their faces is at the mercy of round-off
+CROWDED_EDGE = 1e-6
+
+
 def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", compare_below: int = 2000,
                  strict: bool = True, where: str = "template") -> Parameterization:
     """Split, close and map every part of (V, F); see the module docstring.
@@ -103,6 +109,9 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
                   "centroid_norm", "unit_norm_error", "finite"):
             rec[k] = q_t[k]
         rec["geodesic_area_fraction"] = q_c["geodesic_area_fraction"]
+        edges = np.linalg.norm(m.sphere[:n][p.faces] - m.sphere[:n][np.roll(p.faces, -1, axis=1)], axis=2)
+        rec["min_sphere_edge"] = float(edges.min())
+        rec["crowded_edges"] = int((edges < CROWDED_EDGE).sum())
         if strict and (rec["flips"] > 0 or not q_c["finite"]):
             raise UserError(f"{pwhere}: spherical map has {rec['flips']} flipped faces after every method "
                             f"({', '.join(a['method'] for a in m.info.get('attempts', []))}); the part may be too long "
@@ -199,6 +208,12 @@ def run(cfg) -> Path:
         print(f"part {q['part']} {q['name']}: {q['vertices']} v (+{q['fill_vertices']} fill), flips {q['flips']}, "
               f"angle error mean/median/p99 {q['angle_error_mean']:.3f}/{q['angle_error_median']:.3f}/"
               f"{q['angle_error_p99']:.3f} deg, {q['method']}, {q['seconds']:.3f} s")
+    for q in p.quality:
+        if q["crowded_edges"]:
+            print(f"warning: part {q['part']} {q['name']}: {q['crowded_edges']} template edges shorter than "
+                  f"{CROWDED_EDGE:g} on the sphere (min {q['min_sphere_edge']:.1e}; area distortion log std "
+                  f"{q['log_area_std']:.1f}): the conformal map crowds this part's vertices; split it into "
+                  "shorter, rounder parts (labels=…)", file=sys.stderr)
     print(f"wrote {out / 'sphere.npz'} and {out / 'quality.json'}")
     return out
 

@@ -32,6 +32,8 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from data_pipelines.errors import UserError
+
 __all__ = ["SphereMap", "spherical_map", "theta_phi", "map_quality", "mobius_centre", "choi_map",
            "cmcf_map", "face_dets", "big_triangle_candidates"]
 
@@ -450,8 +452,13 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
     if method in ("auto", "choi"):
         L = igl.cotmatrix(V, F)
         for f in big_triangle_candidates(V, F)[:max_triangles]:
-            with np.errstate(all="ignore"):
-                r = finish(choi_map(V, F, f, L), "choi")
+            try:
+                with np.errstate(all="ignore"):
+                    r = finish(choi_map(V, F, f, L), "choi")
+            except (RuntimeError, np.linalg.LinAlgError) as exc:   # e.g. a singular Beltrami system
+                attempts.append({"method": "choi", "big_face": f, "valid": False, "centred": False,
+                                 "error": f"{type(exc).__name__}: {exc}"})
+                continue
             r[2]["big_face"] = f
             attempts.append({"method": "choi", "big_face": f, "valid": r[3], "centred": r[4]})
             results.append(r)
@@ -459,8 +466,13 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
                 break
     if method == "cmcf" or not any(good(r) for r in results) or (method == "auto" and len(V) <= compare_below):
         for tol in (1e-4, 0.0):   # early-stopped flow first, the full 100 steps if that is not valid
-            with np.errstate(all="ignore"):
-                r = finish(cmcf_map(V, F, tol=tol), "cmcf")
+            try:
+                with np.errstate(all="ignore"):
+                    r = finish(cmcf_map(V, F, tol=tol), "cmcf")
+            except (RuntimeError, np.linalg.LinAlgError) as exc:
+                attempts.append({"method": "cmcf", "tol": tol, "valid": False, "centred": False,
+                                 "error": f"{type(exc).__name__}: {exc}"})
+                continue
             attempts.append({"method": "cmcf", "tol": tol, "valid": r[3], "centred": r[4]})
             results.append(r)
             if good(r):
@@ -470,6 +482,10 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
         err = _angle_error(V, Fm, r[1]) if np.isfinite(r[1]).all() else np.inf
         return (not r[3], not r[4], err)
 
+    if not results:
+        raise UserError("spherical map: every method failed numerically ("
+                        + "; ".join(a.get("error", "") for a in attempts) + "); the part may be too long "
+                        "and thin or badly triangulated — split it into shorter parts")
     name, S, info, _, _ = min(results, key=rank)
     info = dict(info, attempts=attempts)
     return SphereMap(sphere=S, method=name, seconds=time.perf_counter() - t0, info=info)

@@ -154,3 +154,22 @@ def test_map_method_override_through_hydra(tmp_path):
     with pytest.raises(UserError, match="map_method: must be one of auto, choi, cmcf, got 'tutte'"):
         run(bad)
     assert not (tmp_path / "bad").exists()
+
+
+def test_crowded_map_is_reported(tmp_path, capsys):
+    """A long thin closed tube maps with 0 flips but crowds its middle on the sphere: quality.json
+    says how much (min_sphere_edge, crowded_edges) and the entry point warns when edges collapse."""
+    V, F = capsule_mesh(6.0, 12)      # length/circumference 6, twice the quality bar's longest tube
+    p = parameterize(V, F)
+    q = p.quality[0]
+    assert q["flips"] == 0 and q["crowded_edges"] > 0      # measured: 1,536 edges, min 3.7e-9
+    S = p.sphere
+    e = np.linalg.norm(S[F] - S[np.roll(F, -1, axis=1)], axis=2)
+    assert q["min_sphere_edge"] == pytest.approx(e.min(), rel=1e-12)
+    assert q["crowded_edges"] == int((e < 1e-6).sum())
+    write_ply(tmp_path / "tube.ply", V, F)
+    run({"mesh": str(tmp_path / "tube.ply"), "out": str(tmp_path / "out")})
+    err = capsys.readouterr().err
+    assert "warning: part 0 component0: 1536 template edges shorter than 1e-06 on the sphere" in err, err
+    V, F = capsule_mesh(3.0, 12)      # the quality bar's longest tube: min edge 5.6e-5, no warning
+    assert parameterize(V, F).quality[0]["crowded_edges"] == 0
