@@ -13,7 +13,9 @@ appended. Per loop (Liepa 2003, "Filling holes in meshes", simplified):
    edge flips inside the patch, alternated a few times.
 
 Patches are checked for folds: a new face whose normal is nearly opposite to a neighbour's
-(cos < −0.7) is a fold; a fan from the loop centroid is tried as a second candidate.
+(cos < −0.7) is a fold; a fan from the loop centroid is tried as a second candidate, and a dome
+(the membrane inflated along its normal, for flat or shallow open surfaces whose membrane would
+fold 180° onto them) as the third.
 """
 from __future__ import annotations
 
@@ -270,7 +272,7 @@ def fill_loop(V: np.ndarray, F: np.ndarray, loop: np.ndarray, n_extra: int = 0, 
     """Patch for one boundary loop: (new vertex positions (k,3), new faces (t,3) in global ids).
 
     ``loop`` follows the boundary half-edges; new vertex ids start at ``len(V)`` (+ ``n_extra``
-    ids already taken by earlier patches). ``method``: "dp" (minimal area) or "fan" (centroid fan).
+    ids already taken by earlier patches). ``method``: "dp" (minimal area), "fan" (centroid fan) or "dome" (dp, inflated: flat surfaces).
     """
     loop = np.asarray(loop, dtype=np.int64)
     n = len(loop)
@@ -288,7 +290,7 @@ def fill_loop(V: np.ndarray, F: np.ndarray, loop: np.ndarray, n_extra: int = 0, 
     nb_face = fid[order][pos]
     nb_normal = _unit_normals(V, F[nb_face])
     # local numbering: 0..n-1 loop vertices, n.. new vertices
-    if method == "dp":
+    if method in ("dp", "dome"):
         # chords that already are edges between loop vertices are forbidden
         local = {int(v): i for i, v in enumerate(loop)}
         forbidden = np.zeros((n, n), dtype=bool)
@@ -310,8 +312,38 @@ def fill_loop(V: np.ndarray, F: np.ndarray, loop: np.ndarray, n_extra: int = 0, 
         X = _fair(X, T, n, np.arange(n))
         T = _delaunay_flips(X, T, fixed_edges)
     X = _fair(X, T, n, np.arange(n))
+    if method == "dome":
+        X = _inflate(X, T, n)
     gid = np.concatenate([loop, base + np.arange(len(X) - n)])
     return X[n:], gid[T]
+
+
+def _inflate(X: np.ndarray, T: np.ndarray, n_fixed_below: int) -> np.ndarray:
+    """Bulge a (nearly flat) membrane patch outward into a dome as high as the loop's radius.
+
+    The membrane closing a flat or shallow open surface lies in the surface's own plane, so the
+    closed part folds 180° along the loop. Lifted along the patch's mean normal (outward for the
+    closed part) by R·√(h/max h), h the Poisson bump (Δh = −1, h = 0 on the loop; √ makes the dome
+    meet the loop steeply, like a hemisphere), the seam opens (15×15 planar grid: min normal cos
+    −1.00 → −0.32).
+    """
+    nv = len(X)
+    free = np.arange(n_fixed_below, nv)
+    if len(free) == 0:
+        return X
+    a = np.cross(X[T[:, 1]] - X[T[:, 0]], X[T[:, 2]] - X[T[:, 0]]).sum(0) / 2   # patch area vector
+    area = float(np.linalg.norm(a))
+    if area <= 0:
+        return X
+    e = np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
+    e = np.unique(np.sort(e, 1), axis=0)
+    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(nv, nv)).tocsr()
+    A.data[:] = 1.0
+    L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
+    h = spla.splu(L[free][:, free].tocsc()).solve(np.ones(len(free)))
+    X = X.copy()
+    X[free] += (np.sqrt(area / np.pi) * np.sqrt(np.maximum(h, 0) / h.max()))[:, None] * (a / area)
+    return X
 
 
 def fill_holes(V, F, *, where: str = "part", return_info: bool = False):
@@ -328,7 +360,7 @@ def fill_holes(V, F, *, where: str = "part", return_info: bool = False):
     n_extra = 0
     for li, loop in enumerate(loops):
         best = None
-        for method in ("dp", "fan"):
+        for method in ("dp", "fan", "dome"):
             X, T = fill_loop(V, F, loop, n_extra, method)
             Vt = np.vstack([V] + newV + [X])
             Ft = np.vstack([F] + newF + [T])

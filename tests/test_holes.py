@@ -82,3 +82,30 @@ def test_closed_mesh_unchanged():
     V, F = sphere(1)
     Vc, Fc = fill_holes(V, F)
     assert np.array_equal(Vc, V) and np.array_equal(Fc, F)
+
+
+def _grid(n: int = 15) -> tuple[np.ndarray, np.ndarray]:
+    xs, ys = np.meshgrid(np.linspace(0, 1, n), np.linspace(0, 1, n))
+    V = np.stack([xs.ravel(), ys.ravel(), np.zeros(n * n)], 1)
+    i, j = np.meshgrid(np.arange(n - 1), np.arange(n - 1), indexing="ij")
+    a = (i * n + j).ravel()
+    F = np.concatenate([np.stack([a, a + 1, a + n + 1], 1), np.stack([a, a + n + 1, a + n], 1)])
+    return V, F
+
+
+@pytest.mark.parametrize("shape", ["planar grid", "shallow cap"])
+def test_flat_open_surface_gets_a_dome(shape):
+    """A flat or shallow open surface: the membrane would fold 180° onto it (dp and fan fail the
+    fold check), so the patch is inflated into a dome; the closed part maps with 0 flips."""
+    if shape == "planar grid":
+        V, F = _grid()
+    else:
+        m = trimesh.creation.icosphere(3)
+        sub = m.submesh([np.flatnonzero(m.vertices[m.faces].mean(1)[:, 2] > 0.9)], append=True)
+        V, F = np.asarray(sub.vertices), np.asarray(sub.faces, dtype=np.int64)
+    Vc, Fc, info = fill_holes(V, F, return_info=True)
+    assert info["loops"][0]["method"] == "dome"
+    assert _fold_score(Vc, Fc, len(F)) >= FOLD_COS
+    assert np.array_equal(Vc[:len(V)], V) and np.array_equal(Fc[:len(F)], F)
+    assert euler_characteristic(Fc, len(Vc)) == 2 and not len(boundary_loops(Fc, len(Vc)))
+    assert map_quality(Vc, Fc, spherical_map(Vc, Fc).sphere)["flips"] == 0
