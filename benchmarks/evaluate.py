@@ -272,16 +272,18 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
     res["continuous"] = bool(getattr(model, "continuous", False))
     if bm.sr:
         main = int(cfg.task.points)
-        by_points, by_points_median = {}, {}
+        by_points, by_points_median, by_points_per_mesh = {}, {}, {}
         main_err = main_batches = main_pred = None
         for n in sorted({*map(int, cfg.eval.sr_points), main}):
             err, batches, pred = score(model, bm, X, cfg, n, (n,), f"eval {n} pts", progress)
             by_points[str(n)] = float(err.mean())
             by_points_median[str(n)] = float(np.median(err))
+            by_points_per_mesh[str(n)] = [float(e) for e in err]
             if n == main:
                 main_err, main_batches, main_pred = err, batches, pred
         res["l2_mm_by_points"] = {k: by_points[k] for k in map(str, cfg.eval.sr_points)}
         res["l2_mm_by_points_median"] = {k: by_points_median[k] for k in map(str, cfg.eval.sr_points)}
+        res["l2_mm_per_mesh_by_points"] = {k: by_points_per_mesh[k] for k in map(str, cfg.eval.sr_points)}
         res["points"] = {str(n): actual_points(int(n), data) for n in cfg.eval.sr_points}
     else:
         main_err, main_batches, main_pred = score(model, bm, X, cfg, None, (), "eval", progress)
