@@ -121,11 +121,20 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
                 f"({'; '.join(d.replace('(checkpoint)', '(folder)') for d in diff[:8])}); "
                 "choose another hydra.run.dir (or out_dir) or delete that folder"
             )
+        if prev.get("status") == "finished":
+            changed = config_diff({"eval": prev.get("eval", {})}, {"eval": _eval_config(cfg)})
+            log.warning("%s holds this config's finished run: re-evaluating it%s; metrics.json is rewritten",
+                        out, f" with changed settings ({'; '.join(d.replace('(checkpoint)', '(before)') for d in changed)})"
+                        if changed else " (same settings)")
+
+
+def _eval_config(cfg: DictConfig) -> dict:
+    return OmegaConf.to_container(cfg.eval, resolve=True) if "eval" in cfg else {}
 
 
 def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData) -> None:
     save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
-                                 "data": data_identity(data)})
+                                 "data": data_identity(data), "eval": _eval_config(cfg)})
 
 
 # ------------------------------------------------------------------------------- training

@@ -136,12 +136,14 @@ def test_missing_prepared_data_names_the_build_command(tmp_path):
         train(cfg, build_method=tiny_method)
 
 
-def test_rerunning_a_finished_run_only_re_evaluates(tmp_path, data):
+def test_rerunning_a_finished_run_only_re_evaluates(tmp_path, data, caplog):
     a = run(tmp_path, data)
     mtime = (tmp_path / "checkpoints" / "last.pt").stat().st_mtime_ns
-    b = run(tmp_path, data)
+    with caplog.at_level("WARNING", logger="benchmarks"):
+        b = run(tmp_path, data)
     assert strip_s(a) == strip_s(b)
     assert (tmp_path / "checkpoints" / "last.pt").stat().st_mtime_ns == mtime   # no epoch retrained
+    assert "finished run: re-evaluating it (same settings); metrics.json is rewritten" in caplog.text
 
 
 @pytest.fixture(scope="module")
