@@ -159,7 +159,7 @@ def query_points(model, batch: dict) -> int:
 def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps: int = 2,
                    infer_batches: int = 2, precisions: Sequence[str] = ("fp32", "bf16"), n_test: int | None = None,
                    gemm_ref: float | None = None, warmup_batch: int = 8, seed: int = 0,
-                   local_gemm: bool = True) -> dict[str, Any]:
+                   local_gemm: bool = True, gemm_ref_bf16: float | None = None) -> dict[str, Any]:
     """Training-step and inference throughput of one method (see the module docstring)."""
     from benchmarks.batches import BatchMaker, actual_points
     from benchmarks.evaluate import build_model, param_counts
@@ -232,6 +232,11 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
             out[f"gemm_fraction_{p}"] = 6.0 * out["decoder_params"] * out["points"] * sps[p] / (ref * 1e9)
         out[f"matmul_fraction_{p}"] = out["matmul_gflop_per_sample"] * sps[p] / ref if ref else None
     out["gemm_fraction"] = out.get(f"gemm_fraction_{best}") if mlp else None
+    # gemm_fraction divides by the fp32 ceiling (as specified) even for a bf16 step, so it can pass 1;
+    # this one divides by the ceiling of the dtype the step used
+    dtype_ref = gemm_ref_bf16 if best == "bf16" and gemm_ref_bf16 else ref
+    out["gemm_fraction_of_dtype_ceiling"] = (6.0 * out["decoder_params"] * out["points"] * sps[best] / (dtype_ref * 1e9)
+                                            if mlp and dtype_ref else None)
     out["matmul_fraction"] = out[f"matmul_fraction_{best}"]
     if out.get("gemm_gflops_local"):
         g = out["gemm_gflops_local"] * 1e9
@@ -475,7 +480,7 @@ def run_suite(args) -> dict[str, Any]:
         steps = args.train_steps if mlp else (args.conv_train_steps or args.train_steps)
         r = measure_method(m, data, cfg, batch_size=args.batch, train_steps=steps,
                            infer_batches=args.infer_batches, precisions=precisions, n_test=n_test,
-                           gemm_ref=res["gemm_gflops"])
+                           gemm_ref=res["gemm_gflops"], gemm_ref_bf16=res["gemm_gflops_bf16"])
         r["seconds"] = time.perf_counter() - t0
         res["methods"][m] = r
         log(f"{m}: {r['samples_per_s']:.2f} samples/s ({r['precision']}), gemm_fraction {r.get('gemm_fraction')}, "
@@ -534,11 +539,14 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
          "FLOPs actually executed (torch.utils.flop_counter), so it is comparable across methods.", "",
          "The GEMM rate of this shared machine moves with its load; `gemm_fraction_local` divides by the median "
          "of GEMM products timed between the training steps of the same method (interleaved), the most faithful "
-         "reference; `gemm_fraction` divides by the ceiling measured first, as specified.", "",
+         "reference; `gemm_fraction` divides by the ceiling measured first, as specified — the fp32 ceiling, "
+         "also for a bf16 step, so it can exceed 1; `of its dtype's ceiling` divides the step's rate by the GEMM "
+         "ceiling of the dtype it ran in (bf16 GEMM for bf16 steps).", "",
          "| method | decoder params | points | samples/s fp32 (before) | samples/s bf16 (after) | speed-up | "
          "gemm_fraction fp32 → bf16 | gemm_fraction_local fp32 → bf16 (GEMM GFLOP/s beside it) | "
-         "matmul_fraction_local fp32 → bf16 | GFLOP/sample | test-set inference (s, fp32) |",
-         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+         "gemm_fraction of its dtype's ceiling | matmul_fraction_local fp32 → bf16 | GFLOP/sample | "
+         "test-set inference (s, fp32) |",
+         "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for m, r in res["methods"].items():
         f32, b16 = r.get("samples_per_s_fp32"), r.get("samples_per_s_bf16")
         sp = (b16 / f32) if (f32 and b16) else None
@@ -546,6 +554,7 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
                  f"{_f(r.get('gemm_fraction_fp32'), '{:.2f}')} → {_f(r.get('gemm_fraction_bf16'), '{:.2f}')} | "
                  f"{_f(r.get('gemm_fraction_local_fp32'), '{:.2f}')} → {_f(r.get('gemm_fraction_local_bf16'), '{:.2f}')} "
                  f"({_f(r.get('gemm_gflops_local'), '{:.0f}')}) | "
+                 f"{_f(r.get('gemm_fraction_of_dtype_ceiling'), '{:.2f}')} ({r.get('dtype', '')}) | "
                  f"{_f(r.get('matmul_fraction_local_fp32'), '{:.2f}')} → {_f(r.get('matmul_fraction_local_bf16'), '{:.2f}')} | "
                  f"{r['matmul_gflop_per_sample']:.2f} | {_f(r.get('test_set_inference_s'), '{:.1f}')} |")
     L += ["", f"Test set: {res.get('n_test')} meshes (the prepared {st['dataset']}-{st['size']} split), inference "
