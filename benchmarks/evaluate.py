@@ -123,6 +123,37 @@ def check_fingerprint(ck: dict, cfg: DictConfig, path: Path) -> None:
         )
 
 
+def data_identity(data: RunData) -> dict[str, str]:
+    """What a run was trained on: the prepared files' sha256 (manifest) and the sphere map's."""
+    import hashlib
+
+    ident = {name: str(sha) for name, sha in sorted((data.manifest.get("files") or {}).items())}
+    ident["sphere"] = hashlib.sha256(np.ascontiguousarray(data.sphere, dtype=np.float64).tobytes()).hexdigest()
+    return ident
+
+
+def check_run_data(out: Path, data: RunData) -> None:
+    """Refuse a run folder whose run was trained on other data (same config, other ``paths.data``
+    or a rebuilt dataset): resuming or re-scoring it would mix two datasets."""
+    import json
+
+    run_json = Path(out) / "run.json"
+    if not run_json.is_file():
+        return
+    try:
+        prev = json.loads(run_json.read_text()).get("data")
+    except Exception:
+        raise UserError(f"{run_json}: unreadable; remove the folder or choose another hydra.run.dir") from None
+    if not prev:
+        return
+    now = data_identity(data)
+    differ = sorted(k for k in set(prev) | set(now) if prev.get(k) != now.get(k))
+    if differ:
+        raise UserError(f"{out}: holds a run trained on other data ({', '.join(differ)} differ from "
+                        f"{data.manifest.get('folder') or 'the prepared dataset'}); choose another "
+                        "hydra.run.dir (or out_dir) or delete that folder")
+
+
 def labels(cfg: DictConfig, data: RunData) -> dict[str, Any]:
     return {
         "dataset": str(cfg.dataset.name),
@@ -241,16 +272,18 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
     res["continuous"] = bool(getattr(model, "continuous", False))
     if bm.sr:
         main = int(cfg.task.points)
-        by_points, by_points_median = {}, {}
+        by_points, by_points_median, by_points_per_mesh = {}, {}, {}
         main_err = main_batches = main_pred = None
         for n in sorted({*map(int, cfg.eval.sr_points), main}):
             err, batches, pred = score(model, bm, X, cfg, n, (n,), f"eval {n} pts", progress)
             by_points[str(n)] = float(err.mean())
             by_points_median[str(n)] = float(np.median(err))
+            by_points_per_mesh[str(n)] = [float(e) for e in err]
             if n == main:
                 main_err, main_batches, main_pred = err, batches, pred
         res["l2_mm_by_points"] = {k: by_points[k] for k in map(str, cfg.eval.sr_points)}
         res["l2_mm_by_points_median"] = {k: by_points_median[k] for k in map(str, cfg.eval.sr_points)}
+        res["l2_mm_per_mesh_by_points"] = {k: by_points_per_mesh[k] for k in map(str, cfg.eval.sr_points)}
         res["points"] = {str(n): actual_points(int(n), data) for n in cfg.eval.sr_points}
     else:
         main_err, main_batches, main_pred = score(model, bm, X, cfg, None, (), "eval", progress)
@@ -279,6 +312,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))
     data = data if data is not None else load_run_data(cfg)
+    check_run_data(out, data)
     seed_everything(int(cfg.seed))
     model, ctx = build_model(cfg, data, build_method)
     model = model.to(device)

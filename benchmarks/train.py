@@ -37,6 +37,8 @@ from benchmarks.evaluate import (
     attach_log_file,
     build_model,
     check_fingerprint,
+    check_run_data,
+    data_identity,
     evaluate_model,
     is_trainable,
     labels,
@@ -119,10 +121,20 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
                 f"({'; '.join(d.replace('(checkpoint)', '(folder)') for d in diff[:8])}); "
                 "choose another hydra.run.dir (or out_dir) or delete that folder"
             )
+        if prev.get("status") == "finished":
+            changed = config_diff({"eval": prev.get("eval", {})}, {"eval": _eval_config(cfg)})
+            log.warning("%s holds this config's finished run: re-evaluating it%s; metrics.json is rewritten",
+                        out, f" with changed settings ({'; '.join(d.replace('(checkpoint)', '(before)') for d in changed)})"
+                        if changed else " (same settings)")
 
 
-def _write_run_json(out: Path, cfg: DictConfig, status: str) -> None:
-    save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg)})
+def _eval_config(cfg: DictConfig) -> dict:
+    return OmegaConf.to_container(cfg.eval, resolve=True) if "eval" in cfg else {}
+
+
+def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData) -> None:
+    save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
+                                 "data": data_identity(data), "eval": _eval_config(cfg)})
 
 
 # ------------------------------------------------------------------------------- training
@@ -141,11 +153,12 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))
     data = data if data is not None else load_run_data(cfg)
+    check_run_data(out, data)
     seed_everything(int(cfg.seed))
     model, ctx = build_model(cfg, data, build_method)
     model = model.to(device)
     if not is_trainable(model):
-        _write_run_json(out, cfg, "running")     # trainable: _fit writes it once a checkpoint to resume is read
+        _write_run_json(out, cfg, "running", data)     # trainable: _fit writes it once a checkpoint to resume is read
 
     info: dict[str, Any] = {}
     extra: dict[str, Any] = {}
@@ -176,7 +189,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     timing["epochs_s"] = info.get("epoch_times", [])
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)
-    _write_run_json(out, cfg, "finished")
+    _write_run_json(out, cfg, "finished", data)
     log.info("done: L2 %.4f mm (median %.4f), %s", metrics["l2_mm_mean"], metrics["l2_mm_median"], out)
     return metrics
 
@@ -217,7 +230,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
                 "raise train.epochs or use another hydra.run.dir"
             )
         log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
-    _write_run_json(out, cfg, "running")
+    _write_run_json(out, cfg, "running", data)
 
     progress = progress_enabled(cfg)
     stop_after = tc.get("stop_after_epoch")
