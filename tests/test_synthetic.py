@@ -243,6 +243,31 @@ def test_face_frames_fold_free(size):
         assert (n * n0).sum(1).min() > 0.0, ds.sequence_names[k]
 
 
+# LBS folds: a face is folded when its posed normal points against its rest normal carried by its
+# dominant bone's map (A⁻ᵀ n; the raw rest normal would also count rigid turns > 90°, e.g. a forearm
+# swung up by shoulder + elbow). Generator 3 with 5 cm-wide weights folded 7 / 17 face-frames at tiny
+# seeds 0 / 1 (armpits, groin; 34 / 77 at small); with the wide, side-gated weights and the soft
+# shoulder limit the smallest dot is 0.19 / 0.18 (tiny seeds 0-19: ≥ 0.07; small seeds 0-3: ≥ 0.27).
+@pytest.mark.parametrize("seed", [0, 1])
+def test_body_frames_fold_free(seed, body_tiny):
+    from data_pipelines.synthetic.body import skin_weights
+
+    ds = body_tiny if seed == 0 else generate("synth_body", "tiny", seed)
+    V, F = ds.template_V, ds.F
+    unit = lambda n: n / np.linalg.norm(n, axis=-1, keepdims=True)
+    n0 = unit(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]))
+    dom = skin_weights(V)[F].mean(1).argmax(1)
+    X = ds.frames().astype(np.float64)
+    worst = []
+    for i, x in enumerate(X):
+        A, _ = ds.model.bone_transforms(i)
+        ref = unit(np.einsum("fji,fj->fi", np.linalg.inv(A)[dom], n0))
+        n = unit(np.cross(x[F[:, 1]] - x[F[:, 0]], x[F[:, 2]] - x[F[:, 0]]))
+        worst.append((n * ref).sum(1).min())
+    i = int(np.argmin(worst))
+    assert worst[i] > 0.1, (ds.sequence_names[ds.frame_sequence[i]], int(ds.frame_index[i]), worst[i])
+
+
 def test_face_identity_and_expression_magnitudes(face_tiny):
     ds = face_tiny
     V = ds.template_V

@@ -124,7 +124,17 @@ def _primitives():
 
 PRIMITIVES = _primitives()
 BLEND = 0.025  # smooth-union radius (m)
-TAU = 0.012  # skinning softness (m): weights = softmax(-bone_distance / TAU)
+# Skinning softness (m): weights = softmax(−bone_distance / TAU). 0.035 blends a joint over about
+# 4·TAU ≈ 14 cm of distance difference (SMPL-like wide shoulder / hip / knee / elbow weights). The
+# former 0.012 (a 5 cm band) folded LBS triangles inside out at flexed joints (hip flexion in
+# knee_bends / running_on_spot, shoulders in jumping_jacks / punching, knees and elbows at full):
+# 7 / 17 face-frames at tiny seeds 0 / 1, 34 / 77 at small, 226 in every 10th full frame; now 0.
+TAU = 0.035
+# Left / right bones get +SIDE_GATE·(distance past the midplane x = 0) added to their distance, so
+# the wide blend never drags one thigh's inner side (or one side of the chest) with the other leg
+# (arm): other-side weight ≤ 1 % at 4 cm from the midplane (without the gate: 9 %).
+BONE_SIDE = np.array([0, 0, 0, 0, 0, 1, 1, 1, -1, -1, -1, 1, 1, 1, -1, -1, -1], dtype=np.float64)
+SIDE_GATE = 2.0
 
 
 def _sdf_prim(p, kind, prm):
@@ -154,11 +164,12 @@ def body_sdf(p):
 
 
 def skin_weights(p):
-    """(n, J) LBS weights: softmax over bones of −(distance to the bone's primitives)/TAU."""
+    """(n, J) LBS weights: softmax over bones of −(side-gated distance to the bone's primitives)/TAU."""
     n_j = len(J_REST)
     D = np.full((len(p), n_j), np.inf)
     for kind, prm, bone in PRIMITIVES:
         D[:, bone] = np.minimum(D[:, bone], _sdf_prim(p, kind, prm))
+    D += SIDE_GATE * np.maximum(0.0, -np.outer(p[:, 0], BONE_SIDE))
     logits = -D / TAU
     logits -= logits.max(axis=1, keepdims=True)
     W = np.exp(np.maximum(logits, -60.0))  # clamp (continuous): no subnormals, which make BLAS crawl
@@ -533,6 +544,23 @@ def _fwd_axis(b):
     return ax / np.linalg.norm(ax)
 
 
+def soft_cap_scale(theta, knee, top):
+    """Factor c/θ that maps an angle θ ≥ 0 to its soft cap c: θ ≤ knee unchanged, above it
+    c = knee + (top − knee)·tanh((θ − knee)/(top − knee)) (C¹, increasing, < top)."""
+    if theta <= knee:
+        return 1.0
+    w = top - knee
+    return (knee + w * np.tanh((theta - knee) / w)) / theta
+
+
+# Soft limit (knee, top) in radians of a sequence's peak shoulder rotation (72°, 83° from the
+# A-pose; the stance drift adds a few degrees). LBS folds the armpit past ≈ 1.5 rad even with wide
+# weights: jumping_jacks raised the arms by 1.5·amp ≤ 1.73 rad, punching swung them forward by
+# ≈ 1.31·amp ≤ 1.5 rad. The cap scales that shoulder motion of the sequence as a whole (its timing
+# is kept); amp ≤ 0.83 (jumping_jacks) / 0.95 (punching) is unchanged, other motions stay < 1.25.
+SHOULDER_CAP = (1.25, 1.45)
+
+
 def motion_pose(name, t, cycles, amp):
     """Local joint rotation vectors (J,3), hop height (m) and root offset (3,) at phase t ∈ [0,1].
 
@@ -561,8 +589,9 @@ def motion_pose(name, t, cycles, amp):
         r[an] += -(knee - flex) * EX  # keep the foot level
 
     if name == "jumping_jacks":
-        arm(shL, elL, 1, up=1.5 * a * C1)
-        arm(shR, elR, -1, up=1.5 * a * C1)
+        k = 1.5 * soft_cap_scale(1.5 * amp, *SHOULDER_CAP)  # peak raise 1.5·amp, capped
+        arm(shL, elL, 1, up=k * a * C1)
+        arm(shR, elR, -1, up=k * a * C1)
         leg(hpL, knL, anL, 1, out=0.22 * a * C1)
         leg(hpR, knR, anR, -1, out=0.22 * a * C1)
         hop = 0.05 * a * np.sin(ph) ** 2
@@ -573,8 +602,9 @@ def motion_pose(name, t, cycles, amp):
         arm(shL, elL, 1, fwd=0.9 * a * C1)
         arm(shR, elR, -1, fwd=0.9 * a * C1)
     elif name == "punching":
-        arm(shL, elL, 1, fwd=a * (0.4 + 0.9 * C1), up=-0.15 * a * C1, elbow=a * 1.1 * (1 - C1))
-        arm(shR, elR, -1, fwd=a * (0.4 + 0.9 * C2), up=-0.15 * a * C2, elbow=a * 1.1 * (1 - C2))
+        k = soft_cap_scale(np.hypot(1.3, 0.15) * amp, *SHOULDER_CAP)  # peak: full extension (fwd ⟂ up)
+        arm(shL, elL, 1, fwd=k * a * (0.4 + 0.9 * C1), up=-0.15 * k * a * C1, elbow=a * 1.1 * (1 - C1))
+        arm(shR, elR, -1, fwd=k * a * (0.4 + 0.9 * C2), up=-0.15 * k * a * C2, elbow=a * 1.1 * (1 - C2))
         r[2] += 0.3 * a * (C2 - C1) * EY
     elif name == "running_on_spot":
         leg(hpL, knL, anL, 1, flex=1.0 * a * C1, knee=1.6 * a * C1)
