@@ -19,7 +19,7 @@ import numpy as np
 
 from data_pipelines.errors import UserError
 
-GENERATOR_VERSION = "3"  # 3: non-palindromic motions, per-sequence stance/gaze drift: no duplicate frames
+GENERATOR_VERSION = "4"  # 3: no duplicate frames (non-palindromic motions, stance drift); 4: no folded body faces (wider skin blend)
 NAMES = ("synth_face", "synth_body")
 SIZES = ("tiny", "small", "full")
 
