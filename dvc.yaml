@@ -99,8 +99,11 @@ stages:
       - benchmarks/timing.py
       - benchmarks/runtime.py
       - benchmarks/batches.py
+      - benchmarks/fastpath.py
       - benchmarks/rundata.py
       - methods
+      - data_pipelines/errors.py
+      - data_pipelines/mesh_io.py
       - data_pipelines/prepared.py
       - data_pipelines/sampling.py
       - data_pipelines/hierarchy.py
@@ -134,8 +137,11 @@ stages:
       - benchmarks/timing.py
       - benchmarks/runtime.py
       - benchmarks/batches.py
+      - benchmarks/fastpath.py
       - benchmarks/rundata.py
       - methods
+      - data_pipelines/errors.py
+      - data_pipelines/mesh_io.py
       - data_pipelines/prepared.py
       - data_pipelines/sampling.py
       - data_pipelines/hierarchy.py

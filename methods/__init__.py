@@ -26,5 +26,6 @@ def build_method(method_cfg, context):
         if isinstance(cause, UserError):
             raise UserError(str(cause)) from None
         if "Error locating target" in str(exc) or isinstance(cause, (ImportError, AttributeError)):
-            raise UserError(f"method: unknown method target {target!r} ({exc})") from None
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise UserError(f"method: unknown method target {target!r} ({first})") from None
         raise

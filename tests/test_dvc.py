@@ -356,3 +356,21 @@ def test_queued_dvc_sweep_is_aggregated(fake_pipeline, tmp_path):
                           "--out", str(tmp_path / "other")], cwd=root, env=env, capture_output=True, text=True)
     assert res.returncode == 2 and "no DVC experiment named 'nope'" in res.stderr and "lrq-1" in res.stderr
     assert not (tmp_path / "other").exists()
+
+
+@pytest.mark.parametrize("stage", ["train_reconstruction", "train_super_resolution"])
+def test_train_stage_deps_cover_the_code_it_runs(stage):
+    """Every module of this repo that a train run imports (the entry point at import time, the
+    method and data code it loads while running) is a dependency of the train stages, so editing
+    it reruns them."""
+    code = ("import sys, json, benchmarks.train, benchmarks.batches, benchmarks.fastpath, methods, "
+            "methods.sis, methods.sis_local, methods.lsa_small, methods.feastnet, methods.tdeform, methods.bci; "
+            "print(json.dumps(sorted({m.__file__ for m in list(sys.modules.values()) if getattr(m, '__file__', None)})))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True).stdout
+    venv = REPO / ".venv"
+    mine = sorted(str(Path(f).resolve().relative_to(REPO)) for f in json.loads(out) if Path(f).is_absolute()
+                  and Path(f).resolve().is_relative_to(REPO) and not Path(f).resolve().is_relative_to(venv)
+                  and Path(f).name != "__init__.py" and Path(f).suffix == ".py")
+    deps = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage]["deps"]
+    missing = [f for f in mine if not any(f == d or f.startswith(d.rstrip("/") + "/") for d in deps)]
+    assert mine and not missing, missing
