@@ -196,6 +196,10 @@ stages:
           cache: false
       - results/tables/parameterization_quality.md:
           cache: false
+      - results/tables/per_part.csv:
+          cache: false
+      - results/tables/per_part.md:
+          cache: false
       - results/tables/params.csv:
           cache: false
       - results/tables/params.md:

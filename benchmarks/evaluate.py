@@ -288,6 +288,9 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
     else:
         main_err, main_batches, main_pred = score(model, bm, X, cfg, None, (), "eval", progress)
     res.update(M.summarize_l2(main_err))
+    if len(X):
+        res["l2_mm_by_part"] = M.l2_mm_by_part(main_pred, np.asarray(X, dtype=np.float64), data.part,
+                                               data.manifest.get("part_names") or None)
     if out is not None and len(X):
         write_qualitative(Path(out) / "qualitative.npz", main_pred[0], np.asarray(X[0], dtype=np.float64), data.F,
                           int(cfg.task.points) if bm.sr else -1)

@@ -6,7 +6,7 @@ Units: inputs in metres, reported errors in millimetres.
 from __future__ import annotations
 
 import math
-from typing import Iterable
+from typing import Iterable, Sequence
 
 import numpy as np
 import torch
@@ -39,6 +39,22 @@ def l2_mm_per_mesh(pred_m, target_m) -> np.ndarray:
     if pred_m.shape != target_m.shape or pred_m.ndim != 3 or pred_m.shape[-1] != 3:
         raise ValueError(f"l2_mm_per_mesh: shapes {pred_m.shape} vs {target_m.shape}, expected equal (N, V, 3)")
     return np.linalg.norm(pred_m - target_m, axis=-1).mean(axis=1) * 1000.0
+
+
+def l2_mm_by_part(pred_m, target_m, part: np.ndarray, names: Sequence[str] | None = None) -> dict[str, float]:
+    """Mean per-vertex error (mm) over all meshes and the vertices of each part (key: part name,
+    else ``part <id>``), in part-id order. Where a whole-mesh error comes from, e.g. the limbs."""
+    pred_m = np.asarray(pred_m, dtype=np.float64)
+    target_m = np.asarray(target_m, dtype=np.float64)
+    if pred_m.shape != target_m.shape or pred_m.ndim != 3:
+        raise ValueError(f"l2_mm_by_part: shapes {pred_m.shape} vs {target_m.shape}, expected equal (N, V, 3)")
+    part = np.asarray(part)
+    per_vertex = np.linalg.norm(pred_m - target_m, axis=-1).mean(axis=0) * 1000.0   # (V,)
+    out = {}
+    for pid in np.unique(part):
+        name = names[int(pid)] if names is not None and 0 <= int(pid) < len(names) else f"part {int(pid)}"
+        out[str(name)] = float(per_vertex[part == pid].mean())
+    return out
 
 
 def summarize_l2(per_mesh: Iterable[float], prefix: str = "l2_mm") -> dict:

@@ -446,6 +446,37 @@ def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
             _write_text(out_dir / "parameterization_quality.md", "\n".join(md))]
 
 
+# -- per-part errors -----------------------------------------------------------------------------
+def per_part_frame(runs: Iterable[Run]) -> pd.DataFrame:
+    """One row per dataset × task × method × part: mean per-vertex L2 (mm) over the part's vertices
+    (``l2_mm_by_part``; super-resolution at the training input size)."""
+    rows = []
+    for r in runs:
+        for part, value in ((r.metrics or {}).get("l2_mm_by_part") or {}).items():
+            rows.append({"dataset": r.dataset, "task": r.task, "method": r.method, "part": part,
+                         "l2_mm": _num(value), "profile": profile_name(r.metrics)})
+    return pd.DataFrame(rows, columns=["dataset", "task", "method", "part", "l2_mm", "profile"])
+
+
+def write_per_part(df: pd.DataFrame, out_dir: Path) -> list[Path]:
+    """per_part.csv (long form) and per_part.md (per dataset: method × part)."""
+    out_dir = Path(out_dir)
+    md = ["# L2 error (mm) per template part\n",
+          f"**{profile_label(df)}.** Mean per-vertex L2 error over the test set and the part's vertices; "
+          "super-resolution methods at their training input size (1,000 nominal points). Shows where a "
+          "whole-mesh error comes from (e.g. the limbs, whose sphere maps are the most distorted: see "
+          "`parameterization_quality.md`).\n"]
+    for ds, g in df.groupby("dataset", sort=False):
+        parts = list(dict.fromkeys(g["part"]))
+        header = ["task", "method", *parts]
+        rows = []
+        for (task, method), h in g.groupby(["task", "method"], sort=False):
+            vals = dict(zip(h["part"], h["l2_mm"]))
+            rows.append([task, paper.METHOD_LABELS.get(method, method), *(fmt_number(vals.get(p)) for p in parts)])
+        md += [f"## {ds}\n", markdown_table(header, rows, "ll" + "r" * len(parts)), ""]
+    return [write_csv(df, out_dir / "per_part.csv"), _write_text(out_dir / "per_part.md", "\n".join(md))]
+
+
 # -- parameter budgets ---------------------------------------------------------------------------
 PARAMS_COLUMNS = ["dataset", "method", "decoder_params", "total_params", "target", "deviation_pct",
                   "within_tolerance", "count", "continuous", "widths"]

@@ -108,3 +108,16 @@ def test_ci95_uses_the_t_distribution():
     assert agg["method"] == "x" and agg["decoder_params"] == 7
     assert agg["l2_mm_by_points"]["500"] == 2.0 and agg["l2_mm_by_points_ci95"]["500"] > 0
     assert agg["l2_mm_per_mesh"] == [2.0, 4.0]
+
+
+def test_by_part_error_is_the_mean_over_each_parts_vertices():
+    X = np.zeros((2, 5, 3))
+    P = X.copy()
+    P[:, :2, 0] = 0.001            # part 0 (vertices 0, 1): 1 mm everywhere
+    P[0, 2:, 1] = 0.004            # part 7 (vertices 2..4): 4 mm on mesh 0, 0 on mesh 1 → 2 mm
+    part = np.array([0, 0, 7, 7, 7])
+    assert M.l2_mm_by_part(P, X, part, ["head"] + [""] * 6 + ["leg"]) == \
+        pytest.approx({"head": 1.0, "leg": 2.0})
+    assert M.l2_mm_by_part(P, X, part) == pytest.approx({"part 0": 1.0, "part 7": 2.0})
+    whole = M.l2_mm_per_mesh(P, X).mean()           # vertex-weighted average of the parts
+    assert whole == pytest.approx((2 * 1.0 + 3 * 2.0) / 5)

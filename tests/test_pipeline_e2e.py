@@ -65,6 +65,12 @@ def test_test_profile_pipeline_fills_both_tables(tmp_path, single_thread):
     assert len(sr) == len(matrix["datasets"]) * len(matrix["super_resolution_methods"]) * 3
     assert sorted(set(sr.points.astype(int))) == [500, 1000, 1500]
     assert np.isfinite(sr.l2_mm.astype(float)).all()
+    assert np.isfinite(sr.l2_mm_ci95.astype(float)).all()            # over test meshes
+    pp = pd.read_csv(results / "tables" / "per_part.csv")
+    n_runs = len(matrix["datasets"]) * (len(matrix["reconstruction_methods"]) + len(matrix["super_resolution_methods"]))
+    assert len(pp.groupby(["dataset", "task", "method"])) == n_runs
+    assert set(pp[pp.dataset == "synth_face"].part) == {"head", "left_eye", "right_eye"}
+    assert np.isfinite(pp.l2_mm.astype(float)).all()
     for ext in ("png", "pdf"):
         for name in ("super_resolution", "ablation", "qualitative", "spherical"):
             assert (results / "plots" / f"{name}.{ext}").stat().st_size > 0
