@@ -173,3 +173,27 @@ def test_crowded_map_is_reported(tmp_path, capsys):
     assert "warning: part 0 component0: 1536 template edges shorter than 1e-06 on the sphere" in err, err
     V, F = capsule_mesh(3.0, 12)      # the quality bar's longest tube: min edge 5.6e-5, no warning
     assert parameterize(V, F).quality[0]["crowded_edges"] == 0
+
+
+def test_rigid_motions_leave_the_report_unchanged_on_a_symmetric_open_tube():
+    """Many congruent triangles (a regular capsule, cut open: hole filling included) make every
+    argmin a tie; ties are broken by index, not round-off, so rotations, translations and scales
+    give the same report."""
+    from scipy.spatial.transform import Rotation
+
+    V, F = capsule_mesh(2.0, 16)
+    keep = V[F].mean(1)[:, 2] < V[:, 2].max() - 1.0          # open at the top: one boundary loop
+    F = F[keep]
+    used = np.unique(F)
+    remap = np.full(len(V), -1)
+    remap[used] = np.arange(len(used))
+    V, F = V[used], remap[F]
+    keys = ["flips", "fill_vertices", "big_face", "angle_error_mean", "angle_error_median",
+            "angle_error_p99", "log_area_std"]
+    base = parameterize(V, F).quality[0]
+    rng = np.random.default_rng(3)
+    for _ in range(3):
+        W = 10 ** rng.uniform(-3, 3) * V @ Rotation.random(random_state=rng).as_matrix().T + rng.normal(size=3) * 10
+        q = parameterize(W, F).quality[0]
+        for k in keys:
+            assert q[k] == pytest.approx(base[k], rel=1e-6, abs=1e-9), k
