@@ -307,18 +307,25 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
 # ------------------------------------------------------------------------------- entry point
 
 
-def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
-    """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
-    out = out_dir(cfg)
-    ensure_writable_dir(out)
-    attach_log_file(out / "evaluate.log")
+def setup_run(cfg: DictConfig, out: Path, data: RunData | None = None, build_method=None):
+    """What train and evaluate do before their own work, in this order: determinism and threads,
+    device, the run data (refused when the folder's run used other data), seed, the model on the
+    device → (device, data, model, ctx)."""
     set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
     device = select_device(cfg.train.get("device", "auto"))
     data = data if data is not None else load_run_data(cfg)
     check_run_data(out, data)
     seed_everything(int(cfg.seed))
     model, ctx = build_model(cfg, data, build_method)
-    model = model.to(device)
+    return device, data, model.to(device), ctx
+
+
+def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
+    """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
+    out = out_dir(cfg)
+    ensure_writable_dir(out)
+    attach_log_file(out / "evaluate.log")
+    device, data, model, ctx = setup_run(cfg, out, data, build_method)
     extra: dict[str, Any] = {}
     if is_trainable(model):
         which = str(cfg.eval.get("checkpoint", "best"))

@@ -35,9 +35,7 @@ from benchmarks.batches import BatchMaker, actual_points
 from benchmarks.fastpath import check_precision, forward_loss
 from benchmarks.evaluate import (
     attach_log_file,
-    build_model,
     check_fingerprint,
-    check_run_data,
     data_identity,
     evaluate_model,
     is_trainable,
@@ -45,8 +43,9 @@ from benchmarks.evaluate import (
     out_dir,
     progress_enabled,
     score,
+    setup_run,
 )
-from benchmarks.rundata import RunData, load_run_data
+from benchmarks.rundata import RunData
 from benchmarks.runtime import (
     config_diff,
     config_for_fingerprint,
@@ -58,9 +57,6 @@ from benchmarks.runtime import (
     rng_state,
     save_checkpoint,
     save_hydra_files,
-    seed_everything,
-    select_device,
-    set_determinism,
     set_rng_state,
 )
 from data_pipelines.errors import UserError, report_user_errors
@@ -150,13 +146,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     attach_log_file(out / "train.log")
     _check_run_dir(out, cfg)
     save_hydra_files(cfg, out)
-    set_determinism(bool(cfg.train.get("deterministic", True)), cfg.train.get("threads"))
-    device = select_device(cfg.train.get("device", "auto"))
-    data = data if data is not None else load_run_data(cfg)
-    check_run_data(out, data)
-    seed_everything(int(cfg.seed))
-    model, ctx = build_model(cfg, data, build_method)
-    model = model.to(device)
+    device, data, model, ctx = setup_run(cfg, out, data, build_method)
     if not is_trainable(model):
         _write_run_json(out, cfg, "running", data)     # trainable: _fit writes it once a checkpoint to resume is read
 
