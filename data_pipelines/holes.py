@@ -165,17 +165,22 @@ def _refine(X: list, T: np.ndarray, fixed_edges: set, h: float, max_rounds: int 
     return T
 
 
+def _uniform_laplacian(T: np.ndarray, nv: int) -> sp.csr_matrix:
+    """Graph Laplacian D − A (unit edge weights) of the triangles T over nv vertices."""
+    e = np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
+    e = np.unique(np.sort(e, 1), axis=0)
+    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(nv, nv)).tocsr()
+    A.data[:] = 1.0
+    return (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
+
+
 def _fair(X: np.ndarray, T: np.ndarray, n_fixed_below: int, loop_ids: np.ndarray) -> np.ndarray:
     """Move patch vertices with id ≥ n_fixed_below to the uniform-Laplacian membrane (loop fixed)."""
     nv = len(X)
     free = np.arange(n_fixed_below, nv)
     if len(free) == 0:
         return X
-    e = np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
-    e = np.unique(np.sort(e, 1), axis=0)
-    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(nv, nv)).tocsr()
-    A.data[:] = 1.0
-    L = sp.diags(np.asarray(A.sum(1)).ravel()) - A
+    L = _uniform_laplacian(T, nv)
     fixed = np.setdiff1d(np.arange(nv), free)
     Lff = L[free][:, free].tocsc()
     rhs = -(L[free][:, fixed] @ X[fixed])
@@ -335,11 +340,7 @@ def _inflate(X: np.ndarray, T: np.ndarray, n_fixed_below: int) -> np.ndarray:
     area = float(np.linalg.norm(a))
     if area <= 0:
         return X
-    e = np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
-    e = np.unique(np.sort(e, 1), axis=0)
-    A = sp.coo_matrix((np.ones(2 * len(e)), (np.r_[e[:, 0], e[:, 1]], np.r_[e[:, 1], e[:, 0]])), shape=(nv, nv)).tocsr()
-    A.data[:] = 1.0
-    L = (sp.diags(np.asarray(A.sum(1)).ravel()) - A).tocsr()
+    L = _uniform_laplacian(T, nv)
     h = spla.splu(L[free][:, free].tocsc()).solve(np.ones(len(free)))
     X = X.copy()
     X[free] += (np.sqrt(area / np.pi) * np.sqrt(np.maximum(h, 0) / h.max()))[:, None] * (a / area)
