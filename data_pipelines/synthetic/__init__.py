@@ -19,7 +19,7 @@ import numpy as np
 
 from data_pipelines.errors import UserError
 
-GENERATOR_VERSION = "4"  # 3: no duplicate frames (non-palindromic motions, stance drift); 4: no folded body faces (wider skin blend)
+GENERATOR_VERSION = "5"  # 3: no duplicate frames (non-palindromic motions, stance drift); 4: no folded body faces (wider skin blend); 5: synth_face lips roll inward, flared saddle neck
 NAMES = ("synth_face", "synth_body")
 SIZES = ("tiny", "small", "full")
 

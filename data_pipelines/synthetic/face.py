@@ -36,10 +36,10 @@ from data_pipelines.synthetic import (
 
 # Template resolution per size: head vertices (incl. rings), eye vertices, mouth / neck ring counts.
 TEMPLATE_SIZES = {
-    "tiny": dict(head=420, eye=60, mouth=18, neck=22),
-    "small": dict(head=1000, eye=150, mouth=26, neck=34),
-    "full": dict(head=3931, eye=546, mouth=48, neck=64),  # COMA: 3,931 + 2 × 546 = 5,023
-}
+    "tiny": dict(head=420, eye=60, mouth=18, neck=22, lip=3),
+    "small": dict(head=1000, eye=150, mouth=26, neck=34, lip=4),
+    "full": dict(head=3931, eye=546, mouth=48, neck=64, lip=6),  # COMA: 3,931 + 2 × 546 = 5,023
+}  # lip: rings of mouth-ring size across the inward lip roll (the roll is resolved at every size)
 # Sequences per size: identities, expressions, frames per sequence [lo, hi].
 SEQUENCE_SIZES = {
     "tiny": dict(identities=3, expressions=4, frames=(14, 16)),       # ≤ 192 meshes
@@ -53,6 +53,18 @@ NECK_AXIS = np.array([0.0, -0.944, -0.33]) / np.linalg.norm([0.0, -0.944, -0.33]
 NECK_COS = np.cos(np.radians(40.0))  # neck opening: directions within 40° of the neck pole
 MOUTH_DIR = np.array([0.0, -0.42, 0.907]) / np.linalg.norm([0.0, -0.42, 0.907])
 MOUTH_A, MOUTH_B = 0.30, 0.045  # gnomonic half-width / half-height of the slit on the parameter sphere
+# Lips roll inward into the mouth (COMA's mouth loop: 32 vertices, ≈ 52 × 19 × 10 mm, far from
+# planar): the band of parameter offsets 0..LIP_ZONE outside the slit ellipse is rolled about an
+# axis behind the lip, by LIP_ROLL (radians) with radius LIP_RADIUS (metres); (middle of the
+# lips, mouth corners). The roll tightens towards the corners, where the upper and lower lips meet.
+LIP_ZONE = 0.07
+LIP_ROLL = (1.0 * np.pi, 0.5 * np.pi)
+LIP_RADIUS = (0.0055, 0.0025)
+# Neck opening: a saddle (sides lower than front and back) that flares towards the shoulders,
+# like COMA's (30 vertices, ≈ 207 × 47 × 131 mm): flare per perpendicular axis (x, front/back)
+# and saddle amplitude (metres), blended in over the last part of the neck.
+NECK_FLARE = (1.45, 0.48)
+NECK_SADDLE = 0.010
 FRONT_DIR = np.array([0.0, -0.1, 1.0]) / np.linalg.norm([0.0, -0.1, 1.0])
 DENSITY_DILATION = 1.55  # Möbius dilation towards the face: density ratio front/back ≈ λ⁴
 CHIN_FADE_DIR = np.array([0.0, -1.0, -1.0]) / np.sqrt(2.0)
@@ -116,7 +128,15 @@ def head_shape(u: np.ndarray) -> np.ndarray:
     s = smoothstep((v - 0.40) / 0.45)
     along = P @ NECK_AXIS
     perp = P - along[:, None] * NECK_AXIS
-    P = perp * (1.0 - 0.28 * s)[:, None] + (along + 0.075 * s)[:, None] * NECK_AXIS
+    # flare and saddle near the opening (v → NECK_COS); the saddle lowers the sides (cos 2φ = 1)
+    f = smoothstep((v - 0.60) / (NECK_COS - 0.60)) ** 2
+    ex = np.array([1.0, 0.0, 0.0])
+    ez = np.cross(NECK_AXIS, ex)
+    px, pz = perp @ ex, perp @ ez
+    c2 = (px**2 - pz**2) / np.maximum(px**2 + pz**2, 1e-30)
+    shrink = 1.0 - 0.28 * s
+    perp = (shrink * (1.0 + NECK_FLARE[0] * f) * px)[:, None] * ex + (shrink * (1.0 + NECK_FLARE[1] * f) * pz)[:, None] * ez
+    P = perp + (along + 0.075 * s + NECK_SADDLE * f * c2)[:, None] * NECK_AXIS
     # Close the lips vertically: compress y around the mouth line (monotone since k < 1).
     ym = AY * MOUTH_DIR[1]
     k = 0.72 * np.exp(-((P[:, 0] / 0.045) ** 2)) * front
@@ -157,11 +177,18 @@ def _gnomonic_to_dir(s):
     return _normalize(MOUTH_DIR + s[:, :1] * e1 + s[:, 1:2] * e2)
 
 
-def _build_head(n_head, n_mouth, n_neck):
-    """Head parameter directions (n,3) and faces: a sphere with a mouth slit and a neck hole."""
+def _build_head(n_head, n_mouth, n_neck, n_lip):
+    """Head parameter directions (n,3), faces and the lip rings: a sphere with a mouth slit and a neck hole.
+
+    The mouth ring is followed by ``n_lip`` rings at parameter offsets LIP_ZONE·k/n_lip (k = 1..n_lip)
+    along the slit ellipse's normals; ``lips`` (n_lip+1, n_mouth) are their vertex ids (row 0 = the
+    mouth loop, row n_lip = where the roll starts), ``lip_t`` (n_mouth,) the ellipse angle of each column.
+    """
     ring_m = _ellipse_ring(n_mouth, MOUTH_A, MOUTH_B)
     h_m = np.linalg.norm(ring_m[1] - ring_m[0])
-    u_mouth = _gnomonic_to_dir(ring_m)
+    rings = [_ellipse_ring(n_mouth, MOUTH_A, MOUTH_B, LIP_ZONE * k / n_lip) for k in range(n_lip + 1)]
+    u_mouth = _gnomonic_to_dir(np.concatenate(rings))
+    zone = LIP_ZONE
     # neck ring: circle of directions at angle acos(NECK_COS) around NECK_AXIS
     ea = _normalize(np.cross(NECK_AXIS, [1.0, 0.0, 0.0]))
     eb = np.cross(NECK_AXIS, ea)
@@ -169,13 +196,13 @@ def _build_head(n_head, n_mouth, n_neck):
     sn = np.sqrt(1 - NECK_COS**2)
     u_neck = NECK_COS * NECK_AXIS + sn * (np.cos(t)[:, None] * ea + np.sin(t)[:, None] * eb)
     h_n = 2 * np.pi * sn / n_neck
-    n_field = n_head - n_mouth - n_neck
+    n_field = n_head - n_mouth * (n_lip + 1) - n_neck
 
     def field(n_total):
         u = _density_warp(fibonacci_sphere(n_total))
         s1, s2 = _mouth_coords(u)
         m = 0.65 * h_m
-        keep = (s1 / (MOUTH_A + m)) ** 2 + (s2 / (MOUTH_B + m)) ** 2 > 1.0
+        keep = (s1 / (MOUTH_A + zone + m)) ** 2 + (s2 / (MOUTH_B + zone + m)) ** 2 > 1.0
         ang = np.arccos(np.clip(u @ NECK_AXIS, -1, 1))
         keep &= ang > np.arccos(NECK_COS) + 0.6 * h_n
         return u[keep]
@@ -203,7 +230,43 @@ def _build_head(n_head, n_mouth, n_neck):
     s1, s2 = _mouth_coords(cen)
     inside = (s1 / MOUTH_A) ** 2 + (s2 / MOUTH_B) ** 2 < 1.0
     tri = tri[~inside]
-    return U, tri
+    lips = n_field + np.arange((n_lip + 1) * n_mouth).reshape(n_lip + 1, n_mouth)
+    return U, tri, lips, _ellipse_angles(n_mouth, MOUTH_A, MOUTH_B)
+
+
+def _ellipse_angles(n, a, b):
+    """Ellipse angles of the n arc-length-equispaced points of ``_ellipse_ring``."""
+    t = np.linspace(0, 2 * np.pi, 4000, endpoint=False)
+    pts = np.stack([a * np.cos(t), b * np.sin(t)], 1)
+    seg = np.linalg.norm(np.roll(pts, -1, 0) - pts, axis=1)
+    s = np.concatenate([[0], np.cumsum(seg)[:-1]])
+    return np.interp(np.arange(n) * seg.sum() / n, s, t)
+
+
+def _roll_lips(P, U, lips, lip_t):
+    """Roll the lip band inward (in place on P): each column of ``lips`` winds about an axis behind its
+    roll start S (row -1) by an angle falling linearly from LIP_ROLL at the mouth loop to 0 at S.
+
+    Point at roll angle ψ: S + r (sin ψ m + (cos ψ − 1) n), with n the surface normal at S and m the
+    tangent direction from S towards the loop; r and the full angle shrink towards the mouth corners.
+    """
+    S = P[lips[-1]]
+    eps = 1e-4
+    e1, e2 = _tangent_frame(MOUTH_DIR)
+    d1 = head_shape(_normalize(U[lips[-1]] + eps * e1)) - head_shape(_normalize(U[lips[-1]] - eps * e1))
+    d2 = head_shape(_normalize(U[lips[-1]] + eps * e2)) - head_shape(_normalize(U[lips[-1]] - eps * e2))
+    n = _normalize(np.cross(d1, d2))
+    n = n * np.sign((n @ MOUTH_DIR))[:, None]            # outward (the face looks along MOUTH_DIR)
+    m = P[lips[0]] - S
+    m = _normalize(m - (m * n).sum(1, keepdims=True) * n)
+    mid = np.sin(lip_t) ** 2                              # 1 mid-lip, 0 at the corners
+    roll = LIP_ROLL[1] + (LIP_ROLL[0] - LIP_ROLL[1]) * mid
+    r = LIP_RADIUS[1] + (LIP_RADIUS[0] - LIP_RADIUS[1]) * mid
+    k = len(lips) - 1
+    for j in range(k):
+        psi = roll * (1.0 - j / k)
+        P[lips[j]] = S + r[:, None] * (np.sin(psi)[:, None] * m + (np.cos(psi) - 1.0)[:, None] * n)
+    return P
 
 
 def _eye_mesh(n):
@@ -231,8 +294,8 @@ def _signed_volume(V, F):
 def face_template(size: str):
     """(V, F, component, landmarks) of the synth_face template at ``size`` (deterministic)."""
     cfg = TEMPLATE_SIZES[size]
-    U, Fh = _build_head(cfg["head"], cfg["mouth"], cfg["neck"])
-    Vh = head_shape(U)
+    U, Fh, lips, lip_t = _build_head(cfg["head"], cfg["mouth"], cfg["neck"], cfg["lip"])
+    Vh = _roll_lips(head_shape(U), U, lips, lip_t)
     # consistent winding from the chart; make it outward (positive volume as seen from inside)
     centre = Vh.mean(0)
     if _signed_volume(Vh - centre, Fh) < 0:
