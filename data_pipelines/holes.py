@@ -347,42 +347,159 @@ def _inflate(X: np.ndarray, T: np.ndarray, n_fixed_below: int) -> np.ndarray:
     return X
 
 
-def fill_holes(V, F, *, where: str = "part", return_info: bool = False):
-    """Close every boundary loop of (V, F); returns (V_closed, F_closed) (and an info dict).
+FILL_METHODS = ("dp", "fan", "dome")   # candidate patches per loop, in order of preference
 
-    ``V_closed[:len(V)]`` is ``V`` and ``F_closed[:len(F)]`` is ``F`` (same rows, order, winding);
-    new vertices and faces are appended, loop by loop in ``boundary_loops`` order. The result is
-    checked to be closed, manifold, consistently oriented with χ = 2 (for a genus-0 input).
-    """
-    V = np.ascontiguousarray(V, dtype=np.float64)
-    F = np.ascontiguousarray(F, dtype=np.int64)
-    loops = boundary_loops(F, len(V), where)
-    newV, newF, info = [], [], {"loops": [], "fold_cos": []}
+
+def _loop_is_simple(V: np.ndarray, loop: np.ndarray, where: str, li: int) -> None:
+    """Refuse a loop that touches itself in space: two non-adjacent loop edges closer than 1e-9 of the
+    mean loop edge (a pinched loop that reuses a vertex is refused by ``boundary_loops``)."""
+    n = len(loop)
+    if n < 4:
+        return
+    P = V[loop]
+    Q = np.roll(P, -1, 0)
+    h = float(np.mean(np.linalg.norm(Q - P, axis=1)))
+    for lo in range(0, n, 512):          # chunks of edges against all edges: memory O(512·n)
+        i = np.arange(lo, min(lo + 512, n))[:, None]
+        j = np.arange(n)[None, :]
+        gap = (j - i) % n
+        far = (gap >= 2) & (gap <= n - 2) & (j > i)
+        if not far.any():
+            continue
+        ii, jj = np.broadcast_to(i, far.shape)[far], np.broadcast_to(j, far.shape)[far]
+        d = _segment_distance(P[ii], Q[ii], P[jj], Q[jj])
+        bad = d <= 1e-9 * h
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            a, b = int(ii[k]), int(jj[k])
+            raise UserError(f"{where}: boundary loop {li} is not simple: its edges ({int(loop[a])}, {int(loop[(a + 1) % n])}) "
+                            f"and ({int(loop[b])}, {int(loop[(b + 1) % n])}) touch (distance {d[k]:.3g}); "
+                            "separate the touching boundary or remove the faces between them")
+
+
+def _segment_distance(a, b, c, d) -> np.ndarray:
+    """Distances between 3-D segments [a, b] and [c, d] (rows), clamped closest-point parameters."""
+    u, v, w = b - a, d - c, a - c
+    A, B, C = (u * u).sum(1), (u * v).sum(1), (v * v).sum(1)
+    D, E = (u * w).sum(1), (v * w).sum(1)
+    den = A * C - B * B
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = np.clip(np.where(den > 1e-30 * A * C, (B * E - C * D) / den, 0.0), 0.0, 1.0)
+        t = np.clip(np.where(C > 0, (B * s + E) / C, 0.0), 0.0, 1.0)
+        s = np.clip(np.where(A > 0, (B * t - D) / A, 0.0), 0.0, 1.0)
+    return np.linalg.norm(a + s[:, None] * u - c - t[:, None] * v, axis=1)
+
+
+def loop_patches(V, F, loop, methods=FILL_METHODS, first_unfolded: bool = False) -> list[dict]:
+    """Candidate patches for one loop: dicts with method, X (new vertices), T (faces; new vertex ids
+    from len(V)) and score (``_fold_score``); stops after the first unfolded one if asked."""
+    out = []
+    for method in methods:
+        X, T = fill_loop(V, F, loop, 0, method)
+        score = _fold_score(np.vstack([V, X]), np.vstack([F, T]), len(F))
+        out.append({"method": method, "X": X, "T": T, "score": score})
+        if first_unfolded and score >= FOLD_COS:
+            break
+    return out
+
+
+def _default_choice(patches: list[dict]) -> int:
+    """First unfolded candidate, else the least folded one (a simple loop is never refused)."""
+    for k, c in enumerate(patches):
+        if c["score"] >= FOLD_COS:
+            return k
+    return int(np.argmax([c["score"] for c in patches]))
+
+
+def _assemble(V, F, loops, patches, choice, where):
+    """Closed mesh from one patch per loop (ids of each patch's new vertices shifted past the earlier ones)."""
+    nv = len(V)
+    newV, newF, recs = [], [], []
     n_extra = 0
-    for li, loop in enumerate(loops):
-        best = None
-        for method in ("dp", "fan", "dome"):
-            X, T = fill_loop(V, F, loop, n_extra, method)
-            Vt = np.vstack([V] + newV + [X])
-            Ft = np.vstack([F] + newF + [T])
-            score = _fold_score(Vt, Ft, len(Ft) - len(T))
-            if best is None or score > best[2]:
-                best = (X, T, score, method)
-            if score >= FOLD_COS:
-                break
-        X, T, score, method = best
-        if score < FOLD_COS:
-            raise UserError(f"{where}: cannot fill boundary loop {li} (vertices {', '.join(map(str, loop[:10].tolist()))}"
-                            f"{', …' if len(loop) > 10 else ''}) without a folded patch (min normal cos {score:.2f})")
-        newV.append(X)
+    for loop, cands, k in zip(loops, patches, choice):
+        c = cands[k]
+        T = c["T"].copy()
+        T[T >= nv] += n_extra
+        newV.append(c["X"])
         newF.append(T)
-        n_extra += len(X)
-        info["loops"].append({"edges": int(len(loop)), "new_vertices": int(len(X)), "new_faces": int(len(T)),
-                              "method": method, "min_normal_cos": round(score, 6)})
+        n_extra += len(c["X"])
+        recs.append({"edges": int(len(loop)), "new_vertices": int(len(c["X"])), "new_faces": int(len(T)),
+                     "method": c["method"], "min_normal_cos": round(c["score"], 6),
+                     "folded": bool(c["score"] < FOLD_COS)})
     Vc = np.vstack([V] + newV) if newV else V.copy()
     Fc = np.vstack([F] + newF) if newF else F.copy()
     if loops:
         chi, rest = check_part_topology(Fc, len(Vc), f"{where} (after hole filling)")
         if rest:
             raise UserError(f"{where}: {len(rest)} boundary loops remain after hole filling")
+        if chi != 2:
+            raise UserError(f"{where}: genus {(2 - chi) / 2:g} after hole filling (χ = {chi}); only genus-0 parts "
+                            "can be mapped to a sphere — cut handles or split the part")
+    return Vc, Fc, {"loops": recs}
+
+
+def _prepare_loops(V, F, where):
+    V = np.ascontiguousarray(V, dtype=np.float64)
+    F = np.ascontiguousarray(F, dtype=np.int64)
+    loops = boundary_loops(F, len(V), where)
+    for li, loop in enumerate(loops):
+        _loop_is_simple(V, loop, where, li)
+    return V, F, loops
+
+
+def fill_holes(V, F, *, where: str = "part", return_info: bool = False):
+    """Close every boundary loop of (V, F); returns (V_closed, F_closed) (and an info dict).
+
+    ``V_closed[:len(V)]`` is ``V`` and ``F_closed[:len(F)]`` is ``F`` (same rows, order, winding);
+    new vertices and faces are appended, loop by loop in ``boundary_loops`` order. Per loop the first
+    candidate of ``FILL_METHODS`` that does not fold is kept, else the least folded one: a simple loop
+    is never refused (a fold is a 3-D property, the sphere map sees only the patch's triangles;
+    ``fill_and_map`` lets the map choose). A loop touching itself and a result that is not closed
+    genus 0 raise ``UserError`` naming ``where``.
+    """
+    V, F, loops = _prepare_loops(V, F, where)
+    patches = [loop_patches(V, F, loop, first_unfolded=True) for loop in loops]
+    Vc, Fc, info = _assemble(V, F, loops, patches, [_default_choice(p) for p in patches], where)
     return (Vc, Fc, info) if return_info else (Vc, Fc)
+
+
+def fill_and_map(V, F, map_fn, *, where: str = "part"):
+    """Close (V, F) and map it, letting the map choose the patches where the 3-D check is not enough.
+
+    ``map_fn(Vc, Fc) → (flips, angle_error, result)`` (``UserError`` = failed). The default fill
+    (``fill_holes``) is mapped first; it is kept when no loop's patch folds and the map has no flipped
+    face. Otherwise every loop's candidates (``FILL_METHODS``) are tried in turn, one loop at a time
+    (coordinate descent, loops in order), keeping a change when it lowers (flips, angle error).
+    Returns (Vc, Fc, info, result) of the best; info["fill_maps"] = maps computed.
+    """
+    V, F, loops = _prepare_loops(V, F, where)
+    patches = [loop_patches(V, F, loop, first_unfolded=True) for loop in loops]
+    choice = [_default_choice(p) for p in patches]
+
+    def evaluate(ch):
+        Vc, Fc, info = _assemble(V, F, loops, patches, ch, where)
+        try:
+            flips, err, res = map_fn(Vc, Fc)
+        except UserError as exc:
+            return (np.inf, np.inf), (Vc, Fc, info, exc)
+        return (flips, err), (Vc, Fc, info, res)
+
+    key, best = evaluate(choice)
+    n_maps = 1
+    if key[0] > 0 or any(p[k]["score"] < FOLD_COS for p, k in zip(patches, choice)):
+        for li, loop in enumerate(loops):
+            done = {c["method"] for c in patches[li]}
+            patches[li] += loop_patches(V, F, loop, [m for m in FILL_METHODS if m not in done])
+            for k in range(len(patches[li])):
+                if k == choice[li]:
+                    continue
+                trial = choice[:li] + [k] + choice[li + 1:]
+                tkey, tres = evaluate(trial)
+                n_maps += 1
+                if tkey < key:
+                    key, best, choice = tkey, tres, trial
+    Vc, Fc, info, res = best
+    if isinstance(res, UserError):
+        raise res
+    info["fill_maps"] = n_maps
+    return Vc, Fc, info, res

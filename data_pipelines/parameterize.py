@@ -3,7 +3,7 @@
     python -m data_pipelines.parameterize mesh=<path .obj/.ply> out=<dir> [labels=<path .npy>]
 
 Splits the template into parts (connected components, or per-vertex labels), closes every part's
-boundary loops index-stably (``holes.fill_holes``), maps each closed part conformally to the unit
+boundary loops index-stably (``holes.fill_and_map``: where a patch folds, the map picks the patch), maps each closed part conformally to the unit
 sphere (``spherical.spherical_map``) and writes, atomically:
 
 * ``<dir>/sphere.npz``: ``part`` (V,) int64, ``sphere`` (V,3) float64, ``theta_phi`` (V,2) for every
@@ -28,7 +28,7 @@ import hydra
 import numpy as np
 
 from data_pipelines.errors import UserError, report_user_errors
-from data_pipelines.holes import fill_holes
+from data_pipelines.holes import fill_and_map
 from data_pipelines.mesh_io import atomic_dir, read_mesh, save_json
 from data_pipelines.spherical import MAP_METHODS, map_quality, spherical_map, theta_phi
 from data_pipelines.topology import euler_characteristic, split_parts
@@ -85,11 +85,17 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
     for p in parts:
         pwhere = f"{where}: part {p.part_id} ({p.name})"
         Vp = V[p.vertices]
-        t0 = time.perf_counter()
-        Vc, Fc, finfo = fill_holes(Vp, p.faces, where=pwhere, return_info=True)
-        fill_s = time.perf_counter() - t0
-        m = spherical_map(Vc, Fc, mass_faces=len(p.faces), method=method, compare_below=compare_below)
         n = len(p.vertices)
+        map_s = []
+
+        def map_closed(Vc, Fc):   # the map decides between hole-fill candidates (holes.fill_and_map)
+            m = spherical_map(Vc, Fc, mass_faces=len(p.faces), method=method, compare_below=compare_below)
+            map_s.append(m.seconds)
+            return map_quality(Vc, Fc, m.sphere)["flips"], map_quality(Vp, p.faces, m.sphere[:n])["angle_error_mean"], m
+
+        t0 = time.perf_counter()
+        Vc, Fc, finfo, m = fill_and_map(Vp, p.faces, map_closed, where=pwhere)
+        fill_s = time.perf_counter() - t0 - sum(map_s)
         q_t = map_quality(Vp, p.faces, m.sphere[:n])
         q_c = map_quality(Vc, Fc, m.sphere)
         rec = {
@@ -102,7 +108,7 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
             "flipped_area_fraction": q_c["flipped_area_fraction"],
             "method": m.method, "seconds": round(m.seconds, 6), "fill_seconds": round(fill_s, 6),
             "big_face": m.info.get("big_face"), "centre_iterations": m.info.get("centre_iterations"),
-            "fill_loops": finfo["loops"], "closed_min_relative_area": q_c["min_relative_area"],
+            "fill_loops": finfo["loops"], "fill_maps": finfo["fill_maps"], "closed_min_relative_area": q_c["min_relative_area"],
         }
         for k in ("angle_error_mean", "angle_error_median", "angle_error_p99", "angle_error_std",
                   "log_area_std", "log_area_abs_mean", "log_area_nonfinite", "min_relative_area",

@@ -1,0 +1,157 @@
+"""Constructed hard boundary loops for the hole filler, and a report of how they fill and map.
+
+    python -m data_pipelines.hole_cases [--sizes tiny small full]
+
+prints, per case (each an open genus-0 surface, one part), the loops (vertices, bounding box,
+whether the projection onto the loop's best-fit plane is a simple polygon, the fold score of a
+plain minimal-area membrane), then per part of the closed result: flipped faces on template and
+fill faces, mean angle error on template faces, fill methods, fill and map seconds. The cases:
+
+* ``synth_face`` head at each size: inward-rolled lips (mouth) and a flared saddle neck;
+* ``spiral slot``: a band cut out of a sphere along a curve winding 450° about z, so the loop's
+  best-fit-plane projection overlaps itself;
+* ``saddle cap``: a sphere with everything above a saddle z = 0.35 + 0.45 (x² − y²) removed;
+* ``thin tube``: a long capsule (radius 1, 16 around) with a saddle-shaped cut at one end and a
+  side window wrapping 270° around it; ``coarse thin tube``: the same at 8 around.
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import numpy as np
+
+from data_pipelines.topology import boundary_loops, check_part_topology
+
+__all__ = ["carve", "spiral_slot", "saddle_cap", "thin_tube", "polygon_is_simple", "best_fit_projection",
+           "cases", "report"]
+
+
+def carve(V: np.ndarray, F: np.ndarray, drop_vertex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Remove the faces touching ``drop_vertex`` vertices, then faces that would leave a pinched
+    (non-manifold) vertex or a dangling ear, until the rest is a manifold surface; compact ids."""
+    F = F[~drop_vertex[F].any(1)]
+    for _ in range(100):
+        n = len(V)
+        he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+        key = he[:, 0] * n + he[:, 1]
+        bnd = ~np.isin(key, he[:, 1] * n + he[:, 0])
+        starts = np.bincount(he[bnd, 0], minlength=n)
+        bad_v = starts > 1                                    # a vertex on two boundary runs: pinch
+        ears = np.bincount(np.tile(np.arange(len(F)), 3)[bnd], minlength=len(F)) >= 2
+        drop = bad_v[F].any(1) | ears
+        if not drop.any():
+            break
+        F = F[~drop]
+    used = np.unique(F)
+    remap = np.full(len(V), -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return np.ascontiguousarray(V[used]), np.ascontiguousarray(remap[F])
+
+
+def _icosphere(sub: int):
+    import trimesh
+
+    m = trimesh.creation.icosphere(sub)
+    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
+
+
+def spiral_slot(sub: int = 4, turns: float = 1.25, width: float = 0.1):
+    """Unit sphere minus a band of half-width ``width`` around a curve winding ``turns`` × 360° about z."""
+    V, F = _icosphere(sub)
+    t = np.linspace(0.0, 1.0, 2000)
+    phi, lat = 2 * np.pi * turns * t, -0.55 + 1.1 * t
+    C = np.stack([np.cos(phi) * np.cos(lat), np.sin(phi) * np.cos(lat), np.sin(lat)], 1)
+    d = np.min(np.linalg.norm(V[:, None, :] - C[None, ::4, :], axis=2), axis=1)
+    return carve(V, F, d < width)
+
+
+def saddle_cap(sub: int = 4):
+    """Unit sphere minus everything above the saddle z = 0.35 + 0.45 (x² − y²)."""
+    V, F = _icosphere(sub)
+    return carve(V, F, V[:, 2] > 0.35 + 0.45 * (V[:, 0] ** 2 - V[:, 1] ** 2))
+
+
+def thin_tube(n_around: int = 16, length_over_circumference: float = 3.0):
+    """Capsule (radius 1) cut at one end along a saddle, with a side window wrapping 270° around it."""
+    from data_pipelines.spherical import capsule_mesh
+
+    V, F = capsule_mesh(length_over_circumference, n_around)
+    ang = np.arctan2(V[:, 1], V[:, 0])
+    top = V[:, 2].max()
+    end = V[:, 2] > top - 3.0 + 1.2 * np.cos(2 * ang)
+    window = (np.abs(V[:, 2]) < 0.9) & (np.abs(ang) < np.radians(135))
+    return carve(V, F, end | window)
+
+
+def best_fit_projection(P: np.ndarray) -> np.ndarray:
+    """2-D coordinates of points P (n,3) in their least-squares plane (first two principal axes)."""
+    Q = P - P.mean(0)
+    _, _, vt = np.linalg.svd(Q, full_matrices=False)
+    return Q @ vt[:2].T
+
+
+def polygon_is_simple(Q: np.ndarray) -> bool:
+    """Whether the closed polygon Q (n,2) has no two non-adjacent edges that intersect."""
+    n = len(Q)
+    A, B = Q, np.roll(Q, -1, 0)
+
+    def orient(p, q, r):
+        return np.sign((q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (r[..., 0] - p[..., 0]))
+
+    i, j = np.triu_indices(n, 2)
+    keep = ~((i == 0) & (j == n - 1))
+    i, j = i[keep], j[keep]
+    a, b, c, d = A[i], B[i], A[j], B[j]
+    cross = (orient(a, b, c) * orient(a, b, d) < 0) & (orient(c, d, a) * orient(c, d, b) < 0)
+    return not bool(cross.any())
+
+
+def cases(sizes=("tiny", "small", "full")):
+    """(name, V, F) of every constructed hard case (each one open genus-0 part)."""
+    from data_pipelines.synthetic import generate
+    from data_pipelines.topology import split_parts
+
+    for size in sizes:
+        ds = generate("synth_face", size, 0)
+        p = split_parts(ds.template_V, ds.F)[0]
+        yield f"synth_face {size} head", ds.template_V[p.vertices], p.faces
+    yield ("spiral slot",) + spiral_slot()
+    yield ("saddle cap",) + saddle_cap()
+    yield ("thin tube",) + thin_tube()
+    yield ("coarse thin tube",) + thin_tube(8)
+
+
+def report(sizes=("tiny", "small", "full")) -> list[dict]:
+    """Fill + map every case as ``parameterize`` does; print and return one record per case."""
+    from data_pipelines.holes import _fold_score, fill_loop
+    from data_pipelines.parameterize import parameterize
+
+    out = []
+    for name, V, F in cases(sizes):
+        chi, loops = check_part_topology(F, len(V), name)
+        for k, l in enumerate(boundary_loops(F, len(V), name)):
+            X, T = fill_loop(V, F, l, 0, "dp")
+            fold = _fold_score(np.vstack([V, X]), np.vstack([F, T]), len(F))
+            simple = polygon_is_simple(best_fit_projection(V[l]))
+            bbox = np.ptp(V[l], 0)
+            print(f"{name}: loop {k}: {len(l)} v, bbox {bbox[0]:.3g} × {bbox[1]:.3g} × {bbox[2]:.3g}, "
+                  f"best-fit projection simple: {simple}, membrane min normal cos {fold:.2f}")
+        t0 = time.perf_counter()
+        p = parameterize(V, F, strict=False, where=name)
+        q = p.quality[0]
+        rec = {"case": name, "flips_template": q["flips_template"], "flips_fill": q["flips"] - q["flips_template"],
+               "angle_error_mean": q["angle_error_mean"], "fill": [x["method"] for x in q["fill_loops"]],
+               "fill_seconds": q["fill_seconds"], "map_seconds": q["seconds"],
+               "seconds": time.perf_counter() - t0}
+        print(f"{name}: flips template {rec['flips_template']}, fill {rec['flips_fill']}; angle error mean "
+              f"{rec['angle_error_mean']:.3f}°; fill {rec['fill']}; {rec['seconds']:.2f} s "
+              f"(fill {rec['fill_seconds']:.2f}, map {rec['map_seconds']:.2f})")
+        out.append(rec)
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--sizes", nargs="*", default=["tiny", "small", "full"])
+    report(tuple(ap.parse_args().sizes))
