@@ -90,7 +90,7 @@ def boundary_loops(F: np.ndarray, n_vertices: int, where: str = "mesh") -> list[
         return []
     starts, cnt = np.unique(bnd[:, 0], return_counts=True)
     if (cnt > 1).any():
-        raise UserError(f"{where}: non-manifold boundary at vertices {_ids(starts[cnt > 1])} (two boundary loops touch)")
+        raise UserError(f"{where}: boundary loop is not simple: it touches itself or another loop (pinched) at vertices {_ids(starts[cnt > 1])}")
     nxt = np.full(n, -1, dtype=np.int64)
     nxt[bnd[:, 0]] = bnd[:, 1]
     seen = np.zeros(n, dtype=bool)
@@ -156,7 +156,14 @@ def check_part_topology(F: np.ndarray, n_vertices: int, where: str) -> tuple[int
     pairs = np.unique(corner_vertex * nl + lab)
     fans = np.bincount(pairs // nl, minlength=n_vertices)
     if (fans > 1).any():
-        raise UserError(f"{where}: non-manifold vertices (faces around them form more than one fan) at vertices {_ids(np.flatnonzero(fans > 1))}")
+        bad = np.flatnonzero(fans > 1)
+        # a boundary vertex with two fans: a boundary loop passes through it twice (pinched)
+        he_b = he[~np.isin(he[:, 0] * n_vertices + he[:, 1], he[:, 1] * n_vertices + he[:, 0])]
+        pinched = np.intersect1d(bad, he_b[:, 0])
+        if len(pinched):
+            raise UserError(f"{where}: boundary loop is not simple: it touches itself or another loop (pinched) at vertices {_ids(pinched)}; "
+                            "a hole must be bounded by a simple loop — remove the faces between the touching parts or split there")
+        raise UserError(f"{where}: non-manifold vertices (faces around them form more than one fan) at vertices {_ids(bad)}")
     chi = n_vertices - len(uniq) + m
     loops = boundary_loops(F, n_vertices, where)
     return chi, loops
