@@ -24,7 +24,7 @@ import numpy as np
 from data_pipelines.topology import boundary_loops, check_part_topology
 
 __all__ = ["carve", "spiral_slot", "saddle_cap", "thin_tube", "polygon_is_simple", "best_fit_projection",
-           "cases", "report"]
+           "cases", "report", "pinched_sphere", "self_touching_slit"]
 
 
 def carve(V: np.ndarray, F: np.ndarray, drop_vertex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -82,6 +82,33 @@ def thin_tube(n_around: int = 16, length_over_circumference: float = 3.0):
     end = V[:, 2] > top - 3.0 + 1.2 * np.cos(2 * ang)
     window = (np.abs(V[:, 2]) < 0.9) & (np.abs(ang) < np.radians(135))
     return carve(V, F, end | window)
+
+
+# bad input: loops that are not simple
+
+def pinched_sphere():
+    """A sphere with two holes that share one vertex: one boundary loop through it twice."""
+    V, F = _icosphere(3)
+    f0 = 0
+    v = F[f0, 0]
+    ring = [f for f in np.flatnonzero((F == v).any(1)) if len(set(F[f]) & set(F[f0])) == 1]
+    return V, F[np.setdiff1d(np.arange(len(F)), [f0, ring[0]])]
+
+
+def self_touching_slit():
+    """A sphere with a thin slit whose two sides touch at one point (distinct vertex ids, same place)."""
+    V, F = _icosphere(3)
+    V, F = carve(V, F, (np.abs(V[:, 2]) < 0.1) & (V[:, 0] > 0.3))
+    V = V.copy()
+    loop = boundary_loops(F, len(V))[0]
+    P = V[loop]
+    n = len(loop)
+    i, j = np.triu_indices(n, 3)
+    keep = (j - i) <= n - 3
+    i, j = i[keep], j[keep]
+    k = np.argmin(np.linalg.norm(P[i] - P[j], axis=1))
+    V[loop[i[k]]] = V[loop[j[k]]]
+    return V, F
 
 
 def best_fit_projection(P: np.ndarray) -> np.ndarray:

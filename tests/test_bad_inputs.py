@@ -76,6 +76,12 @@ def _param(tmp: Path, V=None, F=None, raw: bytes | None = None, name="template.p
     return (lambda: run(cfg)), [tmp / "sphere"]
 
 
+def _hole_case(name):
+    from data_pipelines import hole_cases
+
+    return getattr(hole_cases, name)()
+
+
 def _torus(n_major=16, n_minor=8, R=0.06, r=0.02):
     u, v = np.meshgrid(np.arange(n_major), np.arange(n_minor), indexing="ij")
     a, b = 2 * np.pi * u / n_major, 2 * np.pi * v / n_minor
@@ -265,6 +271,10 @@ CASES: dict[str, Case] = {
         lambda t: _param(t, *_torus()), r"genus 1 \(χ = 0, 0 boundary loops\); only genus-0 parts"),
     "degenerate_faces": Case("parameterize", "a zero-area face",
         lambda t: _param(t, *_degenerate()), r"degenerate \(zero-area\) faces 5"),
+    "pinched_loop": Case("parameterize", "two holes sharing one vertex (a pinched boundary loop)",
+        lambda t: _param(t, *_hole_case("pinched_sphere")), r"part 0 \(component0\): boundary loop is not simple: it touches itself"),
+    "self_touching_loop": Case("parameterize", "a slit whose two sides touch at one point (two vertices, one position)",
+        lambda t: _param(t, *_hole_case("self_touching_slit")), r"part 0 \(component0\): boundary loop 0 is not simple: its edges"),
     "missing_prepared": Case("train", "paths.data without a prepared dataset",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, data_root=t / "empty")),
         r"prepared dataset not found \(cfg\.paths\.prepared\); build it with `python -m data_pipelines\.prepare"),

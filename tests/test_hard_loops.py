@@ -9,7 +9,8 @@ import pytest
 import trimesh
 
 from data_pipelines.errors import UserError
-from data_pipelines.hole_cases import best_fit_projection, carve, cases, polygon_is_simple, spiral_slot, thin_tube
+from data_pipelines.hole_cases import (best_fit_projection, cases, pinched_sphere, polygon_is_simple, self_touching_slit,
+                                      spiral_slot, thin_tube)
 from data_pipelines.holes import FOLD_COS, fill_holes, loop_patches
 from data_pipelines.parameterize import parameterize
 from data_pipelines.spherical import face_dets
@@ -80,36 +81,6 @@ def test_synth_face_lips_roll_inward_and_neck_is_a_saddle(size):
 
 
 # ----------------------------------------------------------------------------- bad input
-
-def _sphere(sub=3):
-    m = trimesh.creation.icosphere(sub)
-    return np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64)
-
-
-def pinched_sphere():
-    """A sphere with two holes that share one vertex: one boundary loop through it twice."""
-    V, F = _sphere()
-    f0 = 0
-    v = F[f0, 0]
-    ring = [f for f in np.flatnonzero((F == v).any(1)) if len(set(F[f]) & set(F[f0])) == 1]
-    return V, F[np.setdiff1d(np.arange(len(F)), [f0, ring[0]])]
-
-
-def self_touching_slit():
-    """A sphere with a thin slit whose two sides touch at one point (distinct vertex ids, same place)."""
-    V, F = _sphere()
-    V, F = carve(V, F, (np.abs(V[:, 2]) < 0.1) & (V[:, 0] > 0.3))
-    V = V.copy()
-    loop = boundary_loops(F, len(V))[0]
-    P = V[loop]
-    n = len(loop)
-    i, j = np.triu_indices(n, 3)
-    keep = (j - i) <= n - 3
-    i, j = i[keep], j[keep]
-    k = np.argmin(np.linalg.norm(P[i] - P[j], axis=1))
-    V[loop[i[k]]] = V[loop[j[k]]]
-    return V, F
-
 
 def test_pinched_loop_refused_by_part():
     V, F = pinched_sphere()
