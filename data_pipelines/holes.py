@@ -393,20 +393,31 @@ def _segment_distance(a, b, c, d) -> np.ndarray:
 def loop_patches(V, F, loop, methods=FILL_METHODS, first_unfolded: bool = False) -> list[dict]:
     """Candidate patches for one loop: dicts with method, X (new vertices), T (faces; new vertex ids
     from len(V)) and score (``_fold_score``); stops after the first unfolded one if asked."""
+    nv = len(V)
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    edges = np.unique(np.minimum(he[:, 0], he[:, 1]) * nv + np.maximum(he[:, 0], he[:, 1]))
     out = []
     for method in methods:
         X, T = fill_loop(V, F, loop, 0, method)
-        score = _fold_score(np.vstack([V, X]), np.vstack([F, T]), len(F))
-        out.append({"method": method, "X": X, "T": T, "score": score})
-        if first_unfolded and score >= FOLD_COS:
+        # a chord between loop vertices that already is a mesh edge would make that edge
+        # non-manifold (the DP avoids them where the loop allows it; the fan has no chords)
+        pe = np.concatenate([T[:, [0, 1]], T[:, [1, 2]], T[:, [2, 0]]])
+        pe = pe[(pe < nv).all(1)]
+        pk = np.unique(np.minimum(pe[:, 0], pe[:, 1]) * nv + np.maximum(pe[:, 0], pe[:, 1]))
+        lk = np.minimum(loop, np.roll(loop, -1)) * nv + np.maximum(loop, np.roll(loop, -1))
+        valid = not np.isin(pk[~np.isin(pk, lk)], edges).any()
+        score = _fold_score(np.vstack([V, X]), np.vstack([F, T]), len(F)) if valid else -np.inf
+        out.append({"method": method, "X": X, "T": T, "score": score, "valid": valid})
+        if first_unfolded and valid and score >= FOLD_COS:
             break
     return out
 
 
 def _default_choice(patches: list[dict]) -> int:
-    """First unfolded candidate, else the least folded one (a simple loop is never refused)."""
+    """First unfolded candidate, else the least folded valid one (a simple loop is never refused:
+    the fan is always valid)."""
     for k, c in enumerate(patches):
-        if c["score"] >= FOLD_COS:
+        if c["valid"] and c["score"] >= FOLD_COS:
             return k
     return int(np.argmax([c["score"] for c in patches]))
 
@@ -491,7 +502,7 @@ def fill_and_map(V, F, map_fn, *, where: str = "part"):
             done = {c["method"] for c in patches[li]}
             patches[li] += loop_patches(V, F, loop, [m for m in FILL_METHODS if m not in done])
             for k in range(len(patches[li])):
-                if k == choice[li]:
+                if k == choice[li] or not patches[li][k]["valid"]:
                     continue
                 trial = choice[:li] + [k] + choice[li + 1:]
                 tkey, tres = evaluate(trial)
