@@ -150,13 +150,14 @@ def cases(sizes=("tiny", "small", "full")):
 
 
 def report(sizes=("tiny", "small", "full")) -> list[dict]:
-    """Fill + map every case as ``parameterize`` does; print and return one record per case."""
+    """Fill + map every case as ``parameterize`` does (synth_face: the whole template, head and
+    eyes); print and return one record per part."""
     from data_pipelines.holes import _fold_score, fill_loop
     from data_pipelines.parameterize import parameterize
+    from data_pipelines.synthetic import generate
 
     out = []
     for name, V, F in cases(sizes):
-        chi, loops = check_part_topology(F, len(V), name)
         for k, l in enumerate(boundary_loops(F, len(V), name)):
             X, T = fill_loop(V, F, l, 0, "dp")
             fold = _fold_score(np.vstack([V, X]), np.vstack([F, T]), len(F))
@@ -164,17 +165,24 @@ def report(sizes=("tiny", "small", "full")) -> list[dict]:
             bbox = np.ptp(V[l], 0)
             print(f"{name}: loop {k}: {len(l)} v, bbox {bbox[0]:.3g} × {bbox[1]:.3g} × {bbox[2]:.3g}, "
                   f"best-fit projection simple: {simple}, membrane min normal cos {fold:.2f}")
+        if name.startswith("synth_face"):
+            ds = generate("synth_face", name.split()[1], 0)
+            V, F, names = ds.template_V, ds.F, ds.part_names
+        else:
+            names = None
         t0 = time.perf_counter()
-        p = parameterize(V, F, strict=False, where=name)
-        q = p.quality[0]
-        rec = {"case": name, "flips_template": q["flips_template"], "flips_fill": q["flips"] - q["flips_template"],
-               "angle_error_mean": q["angle_error_mean"], "fill": [x["method"] for x in q["fill_loops"]],
-               "fill_seconds": q["fill_seconds"], "map_seconds": q["seconds"],
-               "seconds": time.perf_counter() - t0}
-        print(f"{name}: flips template {rec['flips_template']}, fill {rec['flips_fill']}; angle error mean "
-              f"{rec['angle_error_mean']:.3f}°; fill {rec['fill']}; {rec['seconds']:.2f} s "
-              f"(fill {rec['fill_seconds']:.2f}, map {rec['map_seconds']:.2f})")
-        out.append(rec)
+        p = parameterize(V, F, None, names, strict=False, where=name)
+        total = time.perf_counter() - t0
+        for q in p.quality:
+            rec = {"case": name, "part": q["name"], "flips_template": q["flips_template"],
+                   "flips_fill": q["flips"] - q["flips_template"], "angle_error_mean": q["angle_error_mean"],
+                   "fill": [x["method"] for x in q["fill_loops"]], "fill_maps": q["fill_maps"],
+                   "fill_seconds": q["fill_seconds"], "map_seconds": q["seconds"]}
+            print(f"{name} / {q['name']}: flips template {rec['flips_template']}, fill {rec['flips_fill']}; "
+                  f"angle error mean {rec['angle_error_mean']:.3f}°; fill {rec['fill']} ({rec['fill_maps']} maps); "
+                  f"fill {rec['fill_seconds']:.2f} s, final map {rec['map_seconds']:.2f} s")
+            out.append(rec)
+        print(f"{name}: parameterize {total:.2f} s")
     return out
 
 

@@ -501,13 +501,16 @@ def fill_and_map(V, F, map_fn, *, where: str = "part"):
         for li, loop in enumerate(loops):
             done = {c["method"] for c in patches[li]}
             patches[li] += loop_patches(V, F, loop, [m for m in FILL_METHODS if m not in done])
+            current = choice[li]
             for k in range(len(patches[li])):
-                if k == choice[li] or not patches[li][k]["valid"]:
+                if k == current or not patches[li][k]["valid"]:
                     continue
                 trial = choice[:li] + [k] + choice[li + 1:]
                 tkey, tres = evaluate(trial)
                 n_maps += 1
-                if tkey < key:
+                # a clear improvement only: near-ties keep the earlier choice (rigid motions of the
+                # input change the angle error at round-off level)
+                if tkey[0] < key[0] or (tkey[0] == key[0] and tkey[1] < key[1] - 1e-6 * max(1.0, abs(key[1]))):
                     key, best, choice = tkey, tres, trial
     Vc, Fc, info, res = best
     if isinstance(res, UserError):
