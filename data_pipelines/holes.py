@@ -16,6 +16,16 @@ Patches are checked for folds: a new face whose normal is nearly opposite to a n
 (cos < −0.7) is a fold; a fan from the loop centroid is tried as a second candidate, and a dome
 (the membrane inflated along its normal, for flat or shallow open surfaces whose membrane would
 fold 180° onto them) as the third.
+
+A simple loop is never refused. Some loops fold every patch spanned in 3-D: lips rolled inward
+into the mouth (COMA's mouth loop: the dp membrane's min normal cos is −0.91), flared saddle necks,
+windows wrapping round thin tubes. A fold is extrinsic; Choi's map depends only on the triangles'
+shapes (cotangent weights, Beltrami coefficients), not on how they sit in space (synth_face: dp,
+fan and dome all fold on the mouth, and every combination maps with 0 flips). So ``fill_holes`` keeps the least folded patch, and
+``fill_and_map`` (used by ``parameterize``) lets the map decide between the candidates of every
+loop: fewest flipped faces, then lowest mean angle error on the template faces. Refused by name:
+a loop that touches itself (pinched at a vertex: ``topology``; two loop edges meeting in space:
+here) and a result that is not closed genus 0.
 """
 from __future__ import annotations
 
