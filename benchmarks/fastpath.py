@@ -1,4 +1,7 @@
-"""Training fast path (issue 5): ``train.precision`` = ``fp32`` | ``bf16``.
+"""Training fast path (issue 5): ``train.precision`` = ``fp32`` | ``bf16`` | ``auto``.
+
+``auto`` is resolved per device by ``benchmarks.runtime.resolve_precision`` (bf16 only where it is
+native and measures faster, else fp32); the functions below take the resolved ``fp32`` / ``bf16``.
 
 ``bf16`` runs the model's forward pass (and so its backward) under ``torch.autocast`` with
 bfloat16: matrix products use bf16 inputs with fp32 accumulation (AMX-BF16 / AVX512-BF16 on recent
@@ -22,7 +25,7 @@ import torch
 
 from data_pipelines.errors import UserError
 
-PRECISIONS = ("fp32", "bf16")
+PRECISIONS = ("fp32", "bf16", "auto")
 
 
 def check_precision(precision: str) -> str:
@@ -35,6 +38,8 @@ def check_precision(precision: str) -> str:
 def autocast(precision: str, device: torch.device | str = "cpu"):
     """Context manager for the forward pass: ``nullcontext`` for fp32, bf16 autocast otherwise."""
     p = check_precision(precision)
+    if p == "auto":
+        raise ValueError("autocast: resolve train.precision=auto first (benchmarks.runtime.resolve_precision)")
     if p == "fp32":
         return contextlib.nullcontext()
     dev = torch.device(device).type

@@ -212,3 +212,126 @@ def save_hydra_files(cfg: DictConfig, out: Path) -> None:
     for name, node in files.items():
         with atomic_path(target / name) as tmp:
             OmegaConf.save(node, tmp)
+
+
+# -- train.precision=auto: bf16 only where the device computes it natively and it measures faster --
+_PRECISION_CACHE: dict[str, dict[str, Any]] = {}
+_WARNED_BF16: set[str] = set()
+
+
+def cpu_flags() -> set[str]:
+    """The CPU feature flags of /proc/cpuinfo (empty where there is none, e.g. macOS)."""
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    return set(line.split(":", 1)[1].split())
+    except OSError:
+        pass
+    return set()
+
+
+def cpu_model() -> str:
+    """The CPU's model name (``/proc/cpuinfo``; ``platform.processor()`` elsewhere)."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
+
+
+def bf16_native(device: torch.device | str = "cpu") -> tuple[bool, str]:
+    """(native, why): does ``device`` have bf16 matrix units? CUDA: ``torch.cuda.is_bf16_supported``;
+    CPU: the AMX-BF16 or AVX512-BF16 flag (without them oneDNN emulates bf16, ~100× slower than fp32
+    on an AVX2-only EPYC, results/perf.md)."""
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        ok = bool(torch.cuda.is_available() and torch.cuda.is_bf16_supported())
+        return ok, f"CUDA {'supports' if ok else 'does not support'} bf16"
+    if dev.type != "cpu":
+        return False, f"device {dev.type}: bf16 support unknown"
+    flags = cpu_flags()
+    have = [f for f in ("amx_bf16", "avx512_bf16") if f in flags]
+    if have:
+        return True, f"CPU has {' and '.join(f.upper().replace('_', '-') for f in have)}"
+    return False, "CPU has neither AMX-BF16 nor AVX512-BF16"
+
+
+def bf16_time_ratio(device: torch.device | str = "cpu", rows: int = 2048, k: int = 256,
+                    max_bf16_s: float = 2.0) -> float:
+    """Median time of a bf16 ``(rows×k) @ (k×k)`` product over the fp32 one's on ``device``
+    (< 1: bf16 is faster). bf16 repeats stop once ``max_bf16_s`` is spent (slow emulated bf16)."""
+    import statistics
+    import time
+
+    dev = torch.device(device)
+    g = torch.Generator().manual_seed(0)
+    a32 = torch.randn(rows, k, generator=g).to(dev)
+    b32 = torch.randn(k, k, generator=g).to(dev)
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+
+    def med(a, b, n, cap):
+        a @ b                                   # warm-up (oneDNN / cuBLAS kernel selection)
+        sync()
+        times, spent = [], 0.0
+        for _ in range(n):
+            t0 = time.perf_counter()
+            a @ b
+            sync()
+            times.append(time.perf_counter() - t0)
+            spent += times[-1]
+            if spent > cap:
+                break
+        return statistics.median(times)
+
+    t32 = med(a32, b32, 5, float("inf"))
+    t16 = med(a32.bfloat16(), b32.bfloat16(), 5, max_bf16_s)
+    return t16 / t32
+
+
+def resolve_precision(requested: str | None, device: torch.device | str = "cpu") -> dict[str, Any]:
+    """``train.precision`` → what the run uses: ``{"requested", "precision", "native_bf16",
+    "bf16_over_fp32_time", "reason"}`` (written to timing.json).
+
+    ``auto`` picks bf16 only where the device computes it natively *and* a bf16 GEMM measures faster
+    than fp32 there, else fp32. An explicit ``bf16`` on a device without native bf16 is honoured but
+    warns once per process, with the measured slow-down. Cached per (request, device)."""
+    from benchmarks.fastpath import check_precision
+
+    req = check_precision(requested)
+    dev = torch.device(device)
+    key = f"{req}:{dev}"
+    if key in _PRECISION_CACHE:
+        return dict(_PRECISION_CACHE[key])
+    out: dict[str, Any] = {"requested": req, "precision": req, "native_bf16": None, "bf16_over_fp32_time": None}
+    if req == "fp32":
+        out["reason"] = "train.precision=fp32"
+    else:
+        native, why = bf16_native(dev)
+        out["native_bf16"] = native
+        if req == "auto" and not native:
+            out.update(precision="fp32", reason=f"auto: {why} → fp32")
+        else:
+            ratio = bf16_time_ratio(dev)
+            out["bf16_over_fp32_time"] = ratio
+            if req == "auto":
+                fast = ratio < 1.0
+                out.update(precision="bf16" if fast else "fp32",
+                           reason=f"auto: {why}; bf16 GEMM takes {ratio:.2f}× the fp32 time → "
+                                  f"{'bf16' if fast else 'fp32'}")
+            else:
+                out["reason"] = f"train.precision=bf16 ({why}; bf16 GEMM takes {ratio:.2f}× the fp32 time)"
+                if not native and key not in _WARNED_BF16:
+                    import warnings
+
+                    _WARNED_BF16.add(key)
+                    warnings.warn(f"train.precision=bf16 on {cpu_model() if dev.type == 'cpu' else dev}: {why}, "
+                                  f"so bf16 is emulated — a bf16 GEMM measured {ratio:.1f}× slower than fp32 here; "
+                                  "use train.precision=auto or fp32", RuntimeWarning, stacklevel=2)
+    _PRECISION_CACHE[key] = out
+    return dict(out)

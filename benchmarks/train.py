@@ -57,6 +57,7 @@ from benchmarks.runtime import (
     rng_state,
     save_checkpoint,
     save_hydra_files,
+    resolve_precision,
     set_rng_state,
 )
 from data_pipelines.errors import UserError, report_user_errors
@@ -177,6 +178,8 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     metrics = {**labels(cfg, data), **extra, **res}
     timing["environment"] = environment_info(device)
     timing["epochs_s"] = info.get("epoch_times", [])
+    if info.get("precision"):
+        timing["precision"] = info["precision"]     # train.precision as resolved here, with its reason
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)
     _write_run_json(out, cfg, "finished", data)
@@ -192,7 +195,8 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     opt = torch.optim.Adam(param_groups(model, float(tc.weight_decay)), lr=float(tc.lr))
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
     loss_fn = make_loss(cfg, data, device)
-    precision = check_precision(tc.get("precision", "fp32"))
+    chosen = resolve_precision(tc.get("precision", "fp32"), device)   # auto → bf16 only where native and faster
+    precision = chosen["precision"]
     bm = BatchMaker(data, cfg, device)
     X = data.splits["train"]
     Xval = data.splits["val"]
@@ -273,7 +277,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
         if stop_after is not None and epoch + 1 >= int(stop_after) and epoch + 1 < epochs:
             log.info("stopping after epoch %d (train.stop_after_epoch)", epoch + 1)
             return {**state, "stopped": True}
-    return state
+    return {**state, "precision": chosen}
 
 
 # ------------------------------------------------------------------------------- multi-seed

@@ -144,3 +144,62 @@ def test_bf16_training_reaches_the_fp32_error(tmp_path, data, method):
     b = train(compose_cfg(ov + ["train.precision=bf16"], out_dir=tmp_path / "bf16"), data=data)
     assert b["l2_mm_mean"] == pytest.approx(a["l2_mm_mean"], rel=0.10)
     assert b["steps_trained"] == a["steps_trained"] == 12
+
+
+# ------------------------------------------------------------------------ train.precision=auto
+
+@pytest.fixture
+def fresh_precision(monkeypatch):
+    from benchmarks import runtime
+
+    monkeypatch.setattr(runtime, "_PRECISION_CACHE", {})
+    monkeypatch.setattr(runtime, "_WARNED_BF16", set())
+    return runtime
+
+
+def test_auto_precision_is_fp32_without_native_bf16(fresh_precision, monkeypatch):
+    rt = fresh_precision
+    monkeypatch.setattr(rt, "cpu_flags", lambda: {"avx2", "fma"})
+    monkeypatch.setattr(rt, "bf16_time_ratio", lambda *a, **k: pytest.fail("no GEMM timing needed without bf16 units"))
+    r = rt.resolve_precision("auto", "cpu")
+    assert r["precision"] == "fp32" and r["native_bf16"] is False and "neither AMX-BF16 nor AVX512-BF16" in r["reason"]
+
+
+@pytest.mark.parametrize("ratio,expected", [(0.4, "bf16"), (1.3, "fp32")])
+def test_auto_precision_with_native_bf16_follows_the_measurement(fresh_precision, monkeypatch, ratio, expected):
+    rt = fresh_precision
+    monkeypatch.setattr(rt, "cpu_flags", lambda: {"avx2", "amx_bf16"})
+    monkeypatch.setattr(rt, "bf16_time_ratio", lambda *a, **k: ratio)
+    r = rt.resolve_precision("auto", "cpu")
+    assert r["precision"] == expected and r["native_bf16"] is True and r["bf16_over_fp32_time"] == ratio
+    assert "AMX-BF16" in r["reason"] and f"{ratio:.2f}×" in r["reason"]
+
+
+def test_explicit_bf16_without_native_units_warns_once_with_the_ratio(fresh_precision, monkeypatch):
+    import warnings
+
+    rt = fresh_precision
+    monkeypatch.setattr(rt, "cpu_flags", lambda: {"avx2"})
+    monkeypatch.setattr(rt, "bf16_time_ratio", lambda *a, **k: 97.0)
+    with pytest.warns(RuntimeWarning, match=r"bf16 GEMM measured 97\.0× slower than fp32"):
+        r = rt.resolve_precision("bf16", "cpu")
+    assert r["precision"] == "bf16"                      # honoured, only warned about
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert rt.resolve_precision("bf16", "cpu")["precision"] == "bf16"   # once per process
+
+
+def test_bf16_time_ratio_is_measured():
+    from benchmarks.runtime import bf16_time_ratio
+
+    assert bf16_time_ratio(rows=64, k=32, max_bf16_s=0.5) > 0
+
+
+def test_train_records_the_resolved_precision(tmp_path, data, fresh_precision, monkeypatch):
+    monkeypatch.setattr(fresh_precision, "cpu_flags", lambda: {"avx2"})
+    ov = ["profile=test", "method=sis", "train.epochs=1", "train.steps_per_epoch=1", "eval.dense=false",
+          "train.precision=auto"]
+    train(compose_cfg(ov, out_dir=tmp_path / "auto"), data=data)
+    t = json.loads((tmp_path / "auto" / "timing.json").read_text())
+    assert t["precision"]["requested"] == "auto" and t["precision"]["precision"] == "fp32"
+    assert "→ fp32" in t["precision"]["reason"]
