@@ -119,3 +119,39 @@ def test_encoder_count_coma_sizes():
     enc = MeshEncoder(ctx)
     assert sum(p.numel() for p in enc.parameters()) == 821_332
     assert enc(torch.zeros(2, 5023, 3)).shape == (2, 64)
+
+
+def _plain_mlp(m: GroupedMLP, x: torch.Tensor) -> torch.Tensor:
+    """Reference: one Linear + activation per layer on the concatenated input, input re-concatenated
+    before the skip layer (the pre-issue-12 forward, written as plainly as possible)."""
+    h = x
+    for layer in range(m.depth + 1):
+        if layer == m.skip_layer:
+            h = torch.cat([x, h], -1)
+        h = torch.bmm(h, m.weights[layer]) + m.biases[layer]
+        if layer < m.depth:
+            h = m.act(h)
+    return h
+
+
+@pytest.mark.parametrize("width,activation", [(261, "gelu"), (13, "elu"), (16, "gelu"), (9, "relu")])
+@pytest.mark.parametrize("depth", [2, 5])
+def test_grouped_mlp_fast_path_equals_plain_layers_on_fixed_weights(width, activation, depth):
+    """The optimised forward (pieces, folded biases, skip as GEMM accumulator, widths zero-padded to
+    a multiple of 8) computes the plain MLP's outputs and parameter gradients within round-off."""
+    torch.manual_seed(1)
+    m = GroupedMLP(2, 7, depth, width, 3, activation)
+    assert m.pad == (-width) % 8
+    assert [tuple(w.shape[1:]) for w in m.weights][0] == (7, width)     # parameters keep their shapes
+    z = torch.randn(2, 3, 1, 4)
+    q = torch.randn(2, 1, 50, 3)
+    full = torch.cat([z.expand(2, 3, 50, 4), q.expand(2, 3, 50, 3)], -1).reshape(2, 150, 7)
+    ref = _plain_mlp(m, full)
+    ref.square().sum().backward()
+    g_ref = [p.grad.clone() for p in m.parameters()]
+    m.zero_grad()
+    out = m([z, q])
+    out.square().sum().backward()
+    torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-6)
+    for a, b in zip([p.grad for p in m.parameters()], g_ref):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)

@@ -11,6 +11,12 @@ them with ``torch.bmm`` — one call per layer for all parts of equal shape (SPE
 Its first layer and the skip layer accept the input as *pieces* (e.g. a per-mesh latent z and a
 per-query Fourier code) that are projected separately and added with broadcasting, so a latent
 shared by all queries of a mesh is multiplied once per mesh, not once per query.
+
+Speed (results/perf.md, issue 12): hidden widths that are not a multiple of ``PAD`` (8 floats, one
+AVX2 register) are zero-padded *inside* ``forward`` — CPU GEMMs at width 261 (TDeform's budget
+width) run ~1.5× slower than at 256 or 264. The padded units have zero weights and bias, so their
+pre-activation is 0, act(0) = 0 for every activation here, and their gradient is 0: the function,
+the parameters (shapes, count, state_dict) and their gradients are unchanged (up to round-off).
 """
 from __future__ import annotations
 
@@ -20,6 +26,8 @@ from typing import Sequence
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+PAD = 8   # hidden widths are padded to a multiple of this inside forward (see above)
 
 ACTIVATIONS = {"gelu": F.gelu, "relu": F.relu, "elu": F.elu, "identity": lambda x: x}
 
@@ -48,6 +56,7 @@ class GroupedMLP(nn.Module):
         super().__init__()
         self.groups, self.in_dim, self.depth, self.width, self.out_dim = groups, in_dim, depth, width, out_dim
         self.skip_layer = depth // 2 + 1
+        self.pad = (-width) % PAD
         self.act = ACTIVATIONS[activation]
         fan_in = mlp_fan_ins(in_dim, depth, width)
         outs = [width] * depth + [out_dim]
@@ -58,38 +67,64 @@ class GroupedMLP(nn.Module):
             self.weights.append(nn.Parameter(torch.empty(groups, i, o).uniform_(-bound, bound)))
             self.biases.append(nn.Parameter(torch.empty(groups, 1, o).uniform_(-bound, bound)))
 
-    def _project(self, layer: int, pieces: Sequence[torch.Tensor]) -> torch.Tensor:
-        """Σ_i piece_i @ W[layer][rows of piece i]; pieces broadcast to (G, *, n, d_i)."""
+    def _w(self, layer: int) -> torch.Tensor:
+        """Weights of ``layer``, hidden rows/columns zero-padded to width + ``pad``."""
         w = self.weights[layer]
-        out, row = None, 0
+        if not self.pad:
+            return w
+        return F.pad(w, (0, self.pad if layer < self.depth else 0, 0, self.pad if layer > 0 else 0))
+
+    def _b(self, layer: int) -> torch.Tensor:
+        b = self.biases[layer]
+        return F.pad(b, (0, self.pad)) if self.pad and layer < self.depth else b
+
+    def _project(self, layer: int, pieces: Sequence[torch.Tensor], dtype: torch.dtype | None = None) -> torch.Tensor:
+        """Σ_i piece_i @ W[layer][rows of piece i] + b[layer]; pieces broadcast to (G, *, n, d_i).
+
+        Each piece is multiplied in its own (small) shape with one ``bmm`` (a per-mesh latent once
+        per mesh; no broadcast copies of the weights), the bias is added to the smallest term, and
+        the terms are summed with broadcasting: a single pass over the full (G, *, n, W) result."""
+        w = self._w(layer)
+        G, W = w.shape[0], w.shape[2]
+        terms, row = [], 0
         for p in pieces:
             d = p.shape[-1]
-            wp = w[:, row:row + d]
-            wp = wp.reshape(w.shape[0], *([1] * (p.dim() - 3)), d, w.shape[2])
-            term = torch.matmul(p, wp)
-            out = term if out is None else out + term
+            lead = p.shape[1:-1]
+            t = torch.bmm(p.reshape(G, -1, d), w[:, row:row + d]) if p.shape[0] == G else \
+                torch.matmul(p, w[:, row:row + d].reshape(G, *([1] * (p.dim() - 3)), d, W))
+            terms.append(t.reshape(G, *lead, W))
             row += d
+        dtype = dtype or terms[0].dtype
+        terms = [t.to(dtype) for t in terms]
+        small = min(range(len(terms)), key=lambda i: terms[i].numel())
+        b = self._b(layer).to(dtype)
+        terms[small] = terms[small] + b.reshape(G, *([1] * (terms[small].dim() - 2)), W)
+        out = terms[0]
+        for t in terms[1:]:
+            out = out + t
         return out
 
     def forward(self, x: torch.Tensor | Sequence[torch.Tensor]) -> torch.Tensor:
         """x: (G, N, in) or a list of pieces broadcastable to (G, ..., n, d_i) (concatenated
         along the last axis they form the input). Returns (G, N, out) with N = prod of the
-        broadcast leading dims after G."""
+        broadcast leading dims after G.
+
+        Same function as Linear/act layers on the concatenated input; the first and the skip
+        layer take the input as pieces (``_project``), and the skip term enters its layer as the
+        ``baddbmm`` accumulator (h @ W_h + skip in one GEMM, no separate full-size add)."""
         pieces = [x] if torch.is_tensor(x) else list(x)
         h = self._project(0, pieces)
-        h = h + self.biases[0].to(h.dtype).reshape(self.groups, *([1] * (h.dim() - 2)), -1)
-        h = h.reshape(self.groups, -1, h.shape[-1])
+        lead = self._lead(pieces)
+        h = torch.broadcast_to(h, (self.groups, *lead, h.shape[-1])).reshape(self.groups, -1, h.shape[-1])
         n = h.shape[1]
         for layer in range(1, self.depth + 1):
             h = self.act(h)
             if layer == self.skip_layer:
-                skip = self._project(layer, pieces)
-                skip = torch.broadcast_to(skip, (self.groups, *self._lead(pieces), skip.shape[-1]))
-                skip = skip.reshape(self.groups, n, -1)
-                w_h = self.weights[layer][:, self.in_dim:]
-                h = torch.baddbmm(self.biases[layer], h, w_h) + skip.to(h.dtype)
+                skip = self._project(layer, pieces, h.dtype)        # includes this layer's bias
+                skip = torch.broadcast_to(skip, (self.groups, *lead, skip.shape[-1])).reshape(self.groups, n, -1)
+                h = torch.baddbmm(skip, h, self._w(layer)[:, self.in_dim:])
             else:
-                h = torch.baddbmm(self.biases[layer], h, self.weights[layer])
+                h = torch.baddbmm(self._b(layer), h, self._w(layer))
         return h
 
     @staticmethod
