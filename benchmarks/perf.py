@@ -441,6 +441,85 @@ def measure_loader(template_V: np.ndarray, n_meshes: int, batch_size: int = 64, 
     return res
 
 
+# ------------------------------------------------------------------------------------ decode scaling
+
+DECODE_POINTS = (1_000, 10_000, 100_000, 1_000_000)
+
+
+def _reset_peak_rss() -> bool:
+    """Reset VmHWM (Linux: ``5`` → /proc/self/clear_refs) so the next peak is this measurement's."""
+    try:
+        with open("/proc/self/clear_refs", "w") as fh:
+            fh.write("5")
+        return True
+    except OSError:
+        return False
+
+
+def decode_child(methods: Sequence[str], points: Sequence[int], dataset: str, size: str,
+                 memory_gib: float = 2.0, seed: int = 0) -> list[dict]:
+    """In a fresh process: one mesh encoded, then decoded at ``points`` random sphere points
+    (``methods.decode.random_sphere_query``) with ``decode_chunked``; seconds (best of 2 below 10^5
+    points, one call above) and the peak RSS of each decode (VmHWM reset before it)."""
+    from benchmarks.batches import BatchMaker, actual_points
+    from benchmarks.evaluate import build_model
+    from methods.decode import decode_chunked, random_sphere_query
+
+    data, _, _ = template_data(dataset, size, seed, n_frames=8)
+    X = np.asarray(data.splits["train"][:1])
+    rows = []
+    for m in methods:
+        cfg = method_cfg(m, dataset, size)
+        torch.manual_seed(seed)
+        model, ctx = build_model(cfg, data)
+        model.eval()
+        bm = BatchMaker(data, cfg, torch.device("cpu"))
+        n_in = actual_points(int(cfg.task.points), data) if bm.sr else None
+        batch = bm.make(X, np.random.default_rng([seed, 7]) if bm.sr else None, n_in)
+        with torch.no_grad():
+            code = model.encode(batch)
+            decode_chunked(model, code, random_sphere_query(ctx, 64, seed + 1))     # warm-up (first-call overheads)
+        for n in points:
+            q = random_sphere_query(ctx, int(n), seed)
+            t_loc = 0.0
+            if bm.sr:
+                t0 = time.perf_counter()
+                s = batch["sr"]
+                np_s = type(s)(*(np.asarray(getattr(s, f)) for f in ("sample_ids", "part_offsets", "tri", "bary", "query_ids")))
+                q["sr"] = bm.sampler.locate_queries(np_s, q["part"].numpy(), q["sphere"].numpy()).to_torch()
+                t_loc = time.perf_counter() - t0
+            times = []
+            reset = _reset_peak_rss()
+            for _ in range(2 if n < 100_000 else 1):
+                t0 = time.perf_counter()
+                with torch.no_grad():
+                    y = decode_chunked(model, code, q, "auto", memory_gib)
+                times.append(time.perf_counter() - t0)
+            if y.shape != (1, n, 3) or not torch.isfinite(y).all():
+                raise RuntimeError(f"{m}: decode of {n} points returned {tuple(y.shape)} / non-finite values")
+            sec = min(times)
+            rows.append({"method": m, "points": int(n), "seconds": sec, "points_per_s": n / sec,
+                         "locate_s": t_loc, "peak_rss_gib": _peak_rss() / 2**30, "peak_reset": reset})
+            print(f"[perf decode] {m} {n:>9,} points: {sec:.2f} s (+ locate {t_loc:.2f} s), "
+                  f"peak RSS {rows[-1]['peak_rss_gib']:.2f} GiB", file=sys.stderr, flush=True)
+            del y, q
+    return rows
+
+
+def measure_decode_scaling(methods: Sequence[str], points: Sequence[int], dataset: str, size: str,
+                           memory_gib: float = 2.0) -> tuple[list[dict], dict[str, float | None]]:
+    cmd = [sys.executable, "-m", "benchmarks.perf", "--decode-child", ",".join(methods), "--decode-points",
+           ",".join(str(p) for p in points), "--dataset", dataset, "--size", size, "--decode-memory-gib", str(memory_gib)]
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=None, text=True, cwd=REPO, env=env, timeout=900)
+    if r.returncode != 0:
+        raise RuntimeError("decode-scaling child failed (its stderr is above)")
+    rows = json.loads(r.stdout.strip().splitlines()[-1])
+    expo = {m: growth_exponent([x["points"] for x in rows if x["method"] == m],
+                               [x["seconds"] for x in rows if x["method"] == m]) for m in methods}
+    return rows, expo
+
+
 # ------------------------------------------------------------------------------------ suite
 
 
@@ -458,34 +537,59 @@ def environment() -> dict[str, Any]:
 
 def run_suite(args) -> dict[str, Any]:
     t_start = time.perf_counter()
-    res: dict[str, Any] = {"environment": environment(), "settings": {
+    res: dict[str, Any] = {"environment": environment(), "machine_note": args.machine_note, "settings": {
         "dataset": args.dataset, "size": args.size, "batch_size": args.batch, "train_steps": args.train_steps,
         "conv_train_steps": args.conv_train_steps,
         "infer_batches": args.infer_batches, "methods": list(args.methods), "precisions": list(args.precisions)}}
+    from benchmarks.runtime import bf16_native, cpu_model
+
     V_full = 5023 if args.size == "full" else None
-    log("gemm ceiling")
+    n_stages = 1 + len(args.methods) + int(bool(args.decode_methods)) + 3
+    stage = iter(range(1, 100))
+
+    def progress(name: str) -> None:
+        log(f"stage {next(stage)}/{n_stages}: {name} ({time.perf_counter() - t_start:.0f} s so far)")
+
+    res["environment"]["cpu_model"] = cpu_model()
+    native, why = bf16_native("cpu")
+    res["bf16_native"], res["bf16_native_reason"] = native, why
+    precisions = list(args.precisions)
+    if "bf16" in precisions and not native and not args.force_bf16:
+        precisions = [p for p in precisions if p != "bf16"]
+        res["bf16_skipped"] = (f"{why}: bf16 is emulated here (~100× slower than fp32), so bf16 training steps "
+                               "were not timed (--force-bf16 times them anyway)")
+        log(f"bf16 steps skipped: {res['bf16_skipped']}")
+    res["settings"]["precisions"] = precisions
+    n_stages += int(bool(args.deviation and "bf16" in precisions))
+    progress("template data and GEMM ceiling")
     data, gen, n_test = template_data(args.dataset, args.size, n_frames=args.frames)
     rows = args.batch * (V_full or data.n_vertices)
     res["gemm_shape"] = [rows, 256, 256]
     res["gemm_gflops"] = gemm_gflops(rows)
-    res["gemm_gflops_bf16"] = gemm_gflops(rows, dtype=torch.bfloat16)
+    # emulated bf16 runs at ~1 GFLOP/s: measure it on a product 40× smaller (one repeat) not to spend minutes
+    res["gemm_gflops_bf16"] = (gemm_gflops(rows, dtype=torch.bfloat16) if native else
+                               gemm_gflops(max(rows // 40, 256), dtype=torch.bfloat16, repeats=1))
     log(f"gemm fp32 {res['gemm_gflops']:.1f} GFLOP/s, bf16 {res['gemm_gflops_bf16']:.1f} GFLOP/s")
     res["n_test"] = n_test
     res["methods"] = {}
     for m in args.methods:
+        progress(f"training steps and inference of {m}")
         t0 = time.perf_counter()
         cfg = method_cfg(m, args.dataset, args.size, args.budget_scale)
         mlp = m in MLP_METHODS
-        precisions = args.precisions if (mlp or not args.mlp_only_bf16) else ["fp32"]
+        precs = precisions if (mlp or not args.mlp_only_bf16) else ["fp32"]
         steps = args.train_steps if mlp else (args.conv_train_steps or args.train_steps)
         r = measure_method(m, data, cfg, batch_size=args.batch, train_steps=steps,
-                           infer_batches=args.infer_batches, precisions=precisions, n_test=n_test,
+                           infer_batches=args.infer_batches, precisions=precs, n_test=n_test,
                            gemm_ref=res["gemm_gflops"], gemm_ref_bf16=res["gemm_gflops_bf16"])
         r["seconds"] = time.perf_counter() - t0
         res["methods"][m] = r
         log(f"{m}: {r['samples_per_s']:.2f} samples/s ({r['precision']}), gemm_fraction {r.get('gemm_fraction')}, "
             f"inference {r.get('test_set_inference_s', 0):.1f} s ({r['seconds']:.0f} s)")
-    if args.deviation:
+    if args.deviation and "bf16" not in precisions:
+        res["bf16_deviation_skipped"] = "bf16 not timed on this CPU (see bf16_skipped); tests/test_perf.py checks the tolerances"
+    elif args.deviation:
+        progress("bf16 vs fp32 deviation")
         cfg = method_cfg("sis", args.dataset, args.size, args.budget_scale)
         from benchmarks.batches import BatchMaker
         from benchmarks.evaluate import build_model
@@ -497,13 +601,18 @@ def run_suite(args) -> dict[str, Any]:
             model, _ = build_model(cfg, data)
             b = BatchMaker(data, cfg, torch.device("cpu")).make(np.asarray(data.splits["train"][:8]))
             res["bf16_deviation"][m] = bf16_deviation(model.eval(), b)
-    log("sphere maps")
+    if args.decode_methods:
+        progress(f"decode scaling ({', '.join(args.decode_methods)}; {', '.join(f'{p:,}' for p in args.decode_points)} points)")
+        res["decode_scaling"], res["decode_scaling_exponent"] = measure_decode_scaling(
+            args.decode_methods, args.decode_points, args.dataset, args.size, args.decode_memory_gib)
+        res["decode_memory_gib"] = args.decode_memory_gib
+    progress("sphere maps")
     res["sphere_map"], res["sphere_map_exponent"] = measure_sphere_map(args.sphere_sizes)
     res["sphere_map_exponent_same_method"] = same_method_exponent(res["sphere_map"])
-    log("point location")
+    progress("point location")
     res["point_location"] = measure_point_location(n_queries=args.queries)
     res["point_location_queries_per_s"] = res["point_location"]["queries_per_s"]
-    log("loader")
+    progress("loader")
     n_train = args.loader_meshes or int(round(0.9 * len(gen))) - 100
     res["loader"] = measure_loader(data.template_V, n_train, args.batch, args.loader_batches)
     if "sis" in res["methods"]:
@@ -527,7 +636,11 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
          f"`python -m benchmarks.perf` — {st['dataset']}-{st['size']}, batch {st['batch_size']}, "
          f"{st['train_steps']} timed training steps per precision for the MLP methods ({st.get('conv_train_steps')} for the mesh-convolution ones), interleaved, after a warm-up step on a batch of 8 (median reported), "
          f"{st['infer_batches']} timed inference batches; torch {env['torch']}, {env['threads']} threads on "
-         f"{env['cpu_count']} CPUs (AMX-BF16: {env['amx_bf16']}). Whole run: {res['seconds'] / 60:.1f} min.",
+         f"{env['cpu_count']} CPUs of an **{env.get('cpu_model', 'unnamed CPU')}** (AMX-BF16: {env['amx_bf16']}, "
+         f"AVX512-BF16: {env.get('avx512_bf16')}). Whole run: {res['seconds'] / 60:.1f} min.",
+         *([""] + [f"**bf16 not timed here**: {res['bf16_skipped']}. The bf16 GEMM rate below was measured on a "
+                   "40× smaller product; `train.precision=auto` picks fp32 on this CPU."] if res.get("bf16_skipped") else []),
+         *([""] + [f"Note: {res['machine_note']}"] if res.get("machine_note") else []),
          "", "Every figure below was measured in the same process as its reference; the machine is shared and "
          "noisy, so compare ratios within this file, not with other runs.", "",
          f"**GEMM ceiling** (fp32 `{res['gemm_shape'][0]} × 256 @ 256 × 256`): **{res['gemm_gflops']:.1f} GFLOP/s** "
@@ -566,6 +679,20 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
         L += ["bf16 autocast vs fp32, same weights and batch (forward, |Δ| / std of the output): " + "; ".join(
             f"{m}: max {d['max_abs_over_std']:.2e}, mean {d['mean_abs_over_std']:.2e}" for m, d in res["bf16_deviation"].items())
             + " (tests/test_perf.py asserts mean < 1e-2, max < 6e-2).", ""]
+    if res.get("decode_scaling"):
+        L += ["## Arbitrary-resolution decoding (chunked)", "",
+              f"One mesh encoded, then decoded at N uniformly random sphere points (parts in proportion to their "
+              f"vertex counts) with `methods.decode.decode_chunked` (chunk length from a {res.get('decode_memory_gib', 2):g} GiB "
+              "limit), in a fresh process; untrained weights (time and memory do not depend on them); peak RSS of the "
+              "whole process during that decode (VmHWM reset before it). sis_local: the points are first located in "
+              "the hulls of the mesh's 1,000 input samples (`locate s`, not included in `seconds`).", "",
+              "| method | points | seconds | points/s | locate s | peak RSS (GiB) |", "|---|---:|---:|---:|---:|---:|"]
+        for r in res["decode_scaling"]:
+            L.append(f"| {r['method']} | {r['points']:,} | {r['seconds']:.3f} | {r['points_per_s']:,.0f} | "
+                     f"{r.get('locate_s', 0):.2f} | {r['peak_rss_gib']:.2f} |")
+        L += ["", "Fitted growth of the decode time: " + "; ".join(
+            f"{m}: seconds ∝ N^{_f(e, '{:.2f}')}" for m, e in res.get("decode_scaling_exponent", {}).items())
+            + " (over all point counts; the smallest ones carry fixed per-call overheads).", ""]
     L += ["## Sphere map (closed ellipsoids)", "", "| vertices | seconds | method |", "|---:|---:|---|"]
     for r in res["sphere_map"]:
         L.append(f"| {r['vertices']:,} | {r['seconds']:.2f} | {r['method']} |")
@@ -638,7 +765,15 @@ def parse_args(argv=None):
     ap.add_argument("--loader-meshes", type=int, default=None, help="default: the full training split's size")
     ap.add_argument("--loader-batches", type=int, default=None, help="default: one whole epoch")
     ap.add_argument("--no-deviation", dest="deviation", action="store_false")
+    ap.add_argument("--machine-note", default=None, help="a note on the machine for perf.md (e.g. 'shared with other jobs')")
+    ap.add_argument("--force-bf16", action="store_true",
+                    help="time bf16 training steps even where the CPU has no native bf16 (slow: minutes per step)")
+    ap.add_argument("--decode-methods", type=lambda s: [x for x in s.split(",") if x], default=["sis", "sis_local"],
+                    help="methods of the decode-scaling table (empty: skip it)")
+    ap.add_argument("--decode-points", type=lambda s: [int(x) for x in s.split(",")], default=list(DECODE_POINTS))
+    ap.add_argument("--decode-memory-gib", type=float, default=2.0)
     ap.add_argument("--loader-child", default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--decode-child", default=None, help=argparse.SUPPRESS)
     return ap.parse_args(argv)
 
 
@@ -647,6 +782,10 @@ def main(argv=None) -> None:
     args = parse_args(argv)
     if args.loader_child:
         print(json.dumps(loader_child(args.loader_child, args.batch, args.loader_batches)))
+        return
+    if args.decode_child:
+        print(json.dumps(decode_child(args.decode_child.split(","), args.decode_points, args.dataset, args.size,
+                                      args.decode_memory_gib)))
         return
     unknown = [m for m in args.methods if not (CONF / "method" / f"{m}.yaml").is_file()]
     if unknown:
