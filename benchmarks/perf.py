@@ -4,8 +4,10 @@ same process.
     python -m benchmarks.perf [--size full] [--batch 64] [--train-steps 2] [--out results]
 
 Writes ``<out>/perf.json`` and ``<out>/perf.md`` and prints the JSON path as the last line of
-stdout. On 2 CPU cores the default run takes about 10–14 minutes (a fixed number of batches, not
-epochs). Measured, in this order:
+stdout, with a progress line per stage on stderr. On 2 CPU cores the default run takes < 8 minutes (a
+fixed number of batches, not epochs; bf16 steps are timed only where the CPU has native bf16 —
+AMX-BF16 / AVX512-BF16 — since emulated bf16 is ~100× slower, ``--force-bf16`` times them anyway).
+Measured, in this order:
 
 * ``gemm_gflops`` — torch fp32 dense matmul rate at the MLP decoders' shape (batch·V × 256 @
   256 × 256): the ceiling every MLP figure is compared with (also re-measured beside each method:
@@ -18,6 +20,9 @@ epochs). Measured, in this order:
   points · samples_per_s / (gemm_gflops · 1e9) (MLP decoders); ``matmul_fraction`` — the same with
   the matmul FLOPs actually executed (``torch.utils.flop_counter``); and ``test_set_inference_s``
   (fp32, no_grad, batches of 64: median per-batch time × test-set size / 64);
+* ``decode_scaling`` — in a fresh process, ``methods.decode.decode_chunked`` of ``sis`` and
+  ``sis_local`` on one mesh at 10^3 … 10^6 random sphere points: seconds, points/s and peak RSS per
+  point count, and ``decode_scaling_exponent`` (fitted growth of the seconds) per method;
 * ``sphere_map`` — ``data_pipelines.spherical.spherical_map`` seconds on closed ellipsoids of ~1k,
   5k, 20k, 50k vertices and the fitted growth exponent;
 * ``point_location_queries_per_s`` — ``data_pipelines.sampling.locate`` with 10^5 queries in the
@@ -476,18 +481,21 @@ def decode_child(methods: Sequence[str], points: Sequence[int], dataset: str, si
         bm = BatchMaker(data, cfg, torch.device("cpu"))
         n_in = actual_points(int(cfg.task.points), data) if bm.sr else None
         batch = bm.make(X, np.random.default_rng([seed, 7]) if bm.sr else None, n_in)
-        with torch.no_grad():
-            code = model.encode(batch)
-            decode_chunked(model, code, random_sphere_query(ctx, 64, seed + 1))     # warm-up (first-call overheads)
-        for n in points:
-            q = random_sphere_query(ctx, int(n), seed)
-            t_loc = 0.0
-            if bm.sr:
-                t0 = time.perf_counter()
+
+        def query(n: int, key: int) -> tuple[dict, float]:
+            q = random_sphere_query(ctx, n, key)
+            t0 = time.perf_counter()
+            if bm.sr:       # SIS local: locate the points in the hulls of the mesh's input samples
                 s = batch["sr"]
                 np_s = type(s)(*(np.asarray(getattr(s, f)) for f in ("sample_ids", "part_offsets", "tri", "bary", "query_ids")))
                 q["sr"] = bm.sampler.locate_queries(np_s, q["part"].numpy(), q["sphere"].numpy()).to_torch()
-                t_loc = time.perf_counter() - t0
+            return q, time.perf_counter() - t0
+
+        with torch.no_grad():
+            code = model.encode(batch)
+            decode_chunked(model, code, query(64, seed + 1)[0])        # warm-up (first-call overheads)
+        for n in points:
+            q, t_loc = query(int(n), seed)
             times = []
             reset = _reset_peak_rss()
             for _ in range(2 if n < 100_000 else 1):

@@ -95,6 +95,19 @@ def test_committed_perf_json_layout():
         assert LAYOUT_METHOD_KEYS <= set(m), name
     assert all({"vertices", "seconds"} <= set(r) for r in d["sphere_map"])
     assert {"peak_rss_ratio", "batches_per_s"} <= set(d["loader"])
+    assert d["environment"].get("cpu_model")
+    rows = d["decode_scaling"]
+    assert all({"method", "points", "seconds", "points_per_s", "peak_rss_gib"} <= set(r) for r in rows)
+    assert {r["points"] for r in rows} >= {1000, 1_000_000} and set(d["decode_scaling_exponent"]) == {r["method"] for r in rows}
+    assert max(r["peak_rss_gib"] for r in rows) < 2.0                 # the memory bound at 10^6 points
+    if not (d["environment"]["amx_bf16"] or d["environment"]["avx512_bf16"]):
+        assert "bf16_skipped" in d and all("samples_per_s_bf16" not in m for m in d["methods"].values())
+
+
+def test_decode_scaling_child_smoke():
+    rows = perf.decode_child(["sis", "sis_local"], [100, 400], "synth_face", "tiny")
+    assert [(r["method"], r["points"]) for r in rows] == [("sis", 100), ("sis", 400), ("sis_local", 100), ("sis_local", 400)]
+    assert all(r["seconds"] > 0 and r["peak_rss_gib"] > 0 for r in rows)
 
 
 def test_precision_option_values():
