@@ -742,6 +742,39 @@ OPTIMISATION_NOTES = [
     "and the compiled fp32 step was slower than eager (12.2 s vs 8.0 s at batch 16; bf16 compiled ≈ bf16 eager), "
     "so `train.compile` was not added.",
     "",
+    "### Issue 12 (AMD EPYC, AVX2 only, 2 cores shared with other jobs: each figure is an interleaved A/B "
+    "of the old and the new code in one process — CPU time with 1 thread where marked, which the load "
+    "distorts least)",
+    "",
+    "5. **`train.precision=auto`; bf16 timed only where native** (`benchmarks/runtime.py`): on this CPU a "
+    "bf16 GEMM runs ~100× slower than fp32 (emulated), so `auto` picks fp32 with the reason in timing.json, an "
+    "explicit `bf16` warns once with the measured ratio, and the perf suite skips the bf16 steps (before: each "
+    "bf16 step of the suite took minutes and the suite did not finish within 1,000 s on this kind of CPU).",
+    "6. **GroupedMLP pads hidden widths to a multiple of 8 inside `forward`** (zero units: same function, "
+    "parameters and gradients; tests/test_methods_blocks.py): an fp32 GEMM of 4·5,023 rows ran at 48 GFLOP/s "
+    "at width 261 (TDeform's budget width) vs 75 at 256 and 72 at 264 (1 thread). TDeform decoder forward + "
+    "backward, batch 4, 1 thread: 0.986 → 0.818 s CPU time (−17 %); SIS (W256/W80) unchanged. Whole TDeform "
+    "step, batch 16, 2 threads, interleaved with the GEMM on the loaded machine: 0.543 → 0.573 samples/s "
+    "(gemm_fraction_local 0.60 → 0.63; the load made the GEMM reference itself swing 10–11 GFLOP/s).",
+    "7. **Biases folded into the per-mesh term, skip term as the `baddbmm` accumulator** (one full-size "
+    "add less per layer input): decoder forward + backward, 1 thread: TDeform 0.987 → 0.949 s, SIS head "
+    "0.450 → 0.440 s (−2…4 %).",
+    "8. **FeaStNet: per-vertex FeaSt layer instead of PyG's per-edge Linear** (`methods/feastnet.py`; same "
+    "parameters, equal to PyG's `FeaStConv` in float64, outputs and gradients — tests/test_methods_feastnet.py): "
+    "Σ_h W_h mean_j q_ijh x_j is linear in x_j, so the Linear(C_in → 9·C_out) runs once per vertex, not once per "
+    "edge (~7 edges per vertex). Layer forward + backward, batch 8, 1 thread, CPU time: 32 → 3 channels at "
+    "5,023 vertices 0.92 → 0.51 s, 48 → 32 at 1,256 vertices 1.03 → 0.36 s, 64 → 48 at 314 vertices "
+    "0.33 → 0.08 s. Whole step, batch 8, 2 threads (loaded): 14.9 s beside a 26.8 GFLOP/s GEMM → 8.0 s beside "
+    "20.7 GFLOP/s, i.e. 0.020 → 0.048 samples/s per GEMM GFLOP/s (goal ≥ 0.03).",
+    "9. **Chunked decoding** (`methods/decode.py`): the peak memory of a decode is one chunk's, so 10^6 "
+    "query points per mesh fit in the 2 GiB limit (table above); before, one call materialised every layer "
+    "for all points (SIS: ~4 kB of activations per point by `bytes_per_query_point`, ~4 GiB at 10^6).",
+    "10. **Rejected** (measured, slower or no change here): LSA's K×K mixing with a vertex-major gather instead "
+    "of `einsum` (LSA-Conv 3 → 16 channels, 1 thread: 0.160 → 0.243 s); tanh-approximated GELU (slower than "
+    "erf GELU on this CPU: forward 40 → 70 ms on 21M values, and it changes outputs); glibc `mallopt` to keep "
+    "freed activations in the heap (no measurable change). LSA-small is unchanged: its time is the shared "
+    "LSA-Conv encoder's gathers and the decoder's per-vertex mixing, which this issue did not speed up.",
+    "",
 ]
 
 
