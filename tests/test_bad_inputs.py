@@ -283,7 +283,7 @@ CASES: dict[str, Case] = {
         case_run_on_other_data, r"run: holds a run trained on other data \(train\.npy differ from "),
     "unknown_precision": Case("train", "train.precision=fp8",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "train.precision=fp8")),
-        r"train\.precision='fp8': unknown value \(use one of fp32, bf16\)"),
+        r"train\.precision='fp8': unknown value \(use one of fp32, bf16, auto\)"),
     "read_only_results": Case("train", "out_dir on a read-only file system",
         case_read_only_results, r"sisbench-results/run: results folder is not writable"),
     "corrupt_checkpoint": Case("train (resume)", "checkpoints/last.pt cut to 200 bytes",
