@@ -523,9 +523,16 @@ def measure_decode_scaling(methods: Sequence[str], points: Sequence[int], datase
     if r.returncode != 0:
         raise RuntimeError("decode-scaling child failed (its stderr is above)")
     rows = json.loads(r.stdout.strip().splitlines()[-1])
-    expo = {m: growth_exponent([x["points"] for x in rows if x["method"] == m],
-                               [x["seconds"] for x in rows if x["method"] == m]) for m in methods}
-    return rows, expo
+    return rows, decode_exponents(rows)
+
+
+def decode_exponents(rows: list[dict], min_points: int = 0) -> dict[str, float | None]:
+    """Fitted growth exponent of the decode seconds per method (rows with ≥ ``min_points`` points)."""
+    out = {}
+    for m in dict.fromkeys(r["method"] for r in rows):
+        sel = [r for r in rows if r["method"] == m and r["points"] >= min_points]
+        out[m] = growth_exponent([r["points"] for r in sel], [r["seconds"] for r in sel])
+    return out
 
 
 # ------------------------------------------------------------------------------------ suite
@@ -613,6 +620,7 @@ def run_suite(args) -> dict[str, Any]:
         progress(f"decode scaling ({', '.join(args.decode_methods)}; {', '.join(f'{p:,}' for p in args.decode_points)} points)")
         res["decode_scaling"], res["decode_scaling_exponent"] = measure_decode_scaling(
             args.decode_methods, args.decode_points, args.dataset, args.size, args.decode_memory_gib)
+        res["decode_scaling_exponent_from_1e4"] = decode_exponents(res["decode_scaling"], 10_000)
         res["decode_memory_gib"] = args.decode_memory_gib
     progress("sphere maps")
     res["sphere_map"], res["sphere_map_exponent"] = measure_sphere_map(args.sphere_sizes)
@@ -700,7 +708,9 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
                      f"{r.get('locate_s', 0):.2f} | {r['peak_rss_gib']:.2f} |")
         L += ["", "Fitted growth of the decode time: " + "; ".join(
             f"{m}: seconds ∝ N^{_f(e, '{:.2f}')}" for m, e in res.get("decode_scaling_exponent", {}).items())
-            + " (over all point counts; the smallest ones carry fixed per-call overheads).", ""]
+            + " over all point counts; from 10^4 points on (the smallest decodes carry fixed per-call overheads): "
+            + "; ".join(f"{m}: N^{_f(e, '{:.2f}')}" for m, e in res.get("decode_scaling_exponent_from_1e4", {}).items())
+            + ".", ""]
     L += ["## Sphere map (closed ellipsoids)", "", "| vertices | seconds | method |", "|---:|---:|---|"]
     for r in res["sphere_map"]:
         L.append(f"| {r['vertices']:,} | {r['seconds']:.2f} | {r['method']} |")
