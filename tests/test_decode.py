@@ -145,3 +145,19 @@ def test_export_bad_inputs(tmp_path, data):
     with pytest.raises(SystemExit) as e:
         main([str(tmp_path / "nothing"), "--level", "1", "--out", str(tmp_path / "x.ply")])
     assert e.value.code != 0 and not (tmp_path / "x.ply").exists()
+
+
+def test_export_super_resolution_method(tmp_path, data):
+    """sis_local: the mesh's sampled input points are encoded, the dense points located in their hulls."""
+    from benchmarks.export_mesh import export_dense_mesh
+    from benchmarks.train import train
+    from data_pipelines.mesh_io import read_mesh
+
+    ov = ["profile=test", "method=sis_local", "task=super_resolution", "train.epochs=1", "train.steps_per_epoch=1",
+          "eval.dense=false"]
+    cfg = compose_cfg(ov, out_dir=tmp_path / "run")
+    train(cfg, data=data)
+    r = export_dense_mesh(cfg, 1, tmp_path / "l1.ply", data=data, chunk=300)
+    V, F = read_mesh(tmp_path / "l1.ply")
+    assert len(F) == 4 * len(data.F) and len(V) == r["points"] and np.isfinite(V).all()
+    assert np.abs(V).max() < 10 * np.abs(data.template_V).max()
