@@ -46,6 +46,7 @@ stages:
         - ${paths.data}/prepared/${item}-${dataset.size}
       params:
         - paths
+        - sphere_map
       outs:
         - ${paths.data}/sphere/${item}-${dataset.size}
 

@@ -2,6 +2,7 @@ seed: 2
 seeds: null
 out_dir: null
 profile_name: quick
+sphere_map: auto
 paths:
   data: data
   prepared: data/prepared/synth_face-small

@@ -65,9 +65,11 @@ def build_commands(cfg: DictConfig) -> dict[str, str]:
 
         given = OmegaConf.select(cfg, "dataset.root", throw_on_missing=False)
         root = f" dataset.root={given if given not in (None, '???') else '<download folder>'}"
+    smap = str(cfg.get("sphere_map", "auto") or "auto")
+    smap = "" if smap == "auto" else f" map_method={smap}"
     return {
         "prepare": f"python -m data_pipelines.prepare dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}{root}",
-        "parameterize": f"python -m data_pipelines.parameterize mesh={prep}/template.ply out={cfg.paths.sphere}{labels}",
+        "parameterize": f"python -m data_pipelines.parameterize mesh={prep}/template.ply out={cfg.paths.sphere}{labels}{smap}",
         "hierarchy": f"python -m data_pipelines.hierarchy mesh={prep}/template.ply out={cfg.paths.hierarchy}",
     }
 
@@ -107,6 +109,16 @@ def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) 
                         "or use the settings it was prepared with")
 
 
+def check_sphere_map_matches(sph: dict, cfg: DictConfig, sphere_dir: Path) -> None:
+    """Refuse a sphere map built with another ``sphere_map`` (map_method) than the run's config."""
+    want = str(cfg.get("sphere_map", "auto") or "auto")
+    built = str(sph["map_method"]) if "map_method" in sph else "auto"   # maps built before the key: auto
+    if built != want:
+        raise UserError(f"{Path(sphere_dir) / 'sphere.npz'}: field 'map_method' is {built!r} but the run's "
+                        f"sphere_map is {want!r}; {_build_hint('parameterize', cfg)} into another "
+                        "paths.sphere, or set sphere_map to what it was built with")
+
+
 def load_run_data(cfg: DictConfig) -> RunData:
     """Load the prepared dataset, sphere map and hierarchy named by ``cfg.paths``."""
     prepared_dir = _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)
@@ -119,6 +131,7 @@ def load_run_data(cfg: DictConfig) -> RunData:
     prep = load_prepared(prepared_dir)
     check_prepared_matches(getattr(prep, "manifest", {}) or {}, cfg, prepared_dir)
     sph = load_sphere(sphere_dir)
+    check_sphere_map_matches(sph, cfg, sphere_dir)
     hier = load_hierarchy(hier_dir)
     V = np.asarray(prep.template_V, dtype=np.float64)
     if len(sph["sphere"]) != len(V):

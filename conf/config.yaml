@@ -16,6 +16,11 @@ out_dir: null
 # Set by the profile; copied into metrics.json as "profile".
 profile_name: custom
 
+# Sphere map the parameterize stage builds (its map_method, conf/parameterize.yaml): auto = the paper's
+# conformal map (best flip-free Choi/cMCF candidate); balanced = that map, then area-corrected
+# (data_pipelines/balanced.py); choi | cmcf. Train runs refuse a sphere map built with another value.
+sphere_map: auto
+
 paths:
   data: data
   prepared: ${paths.data}/prepared/${dataset.name}-${dataset.size}

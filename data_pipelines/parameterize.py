@@ -71,10 +71,11 @@ CROWDED_EDGE = 1e-6
 
 
 def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", compare_below: int = 2000,
-                 strict: bool = True, where: str = "template") -> Parameterization:
+                 strict: bool = True, where: str = "template", balanced: dict | None = None) -> Parameterization:
     """Split, close and map every part of (V, F); see the module docstring.
 
     ``strict``: raise ``UserError`` when a part cannot be mapped without flipped faces.
+    ``balanced``: keyword arguments of ``balanced.balanced_map`` (``method="balanced"``).
     """
     parts = split_parts(V, F, labels=labels, names=part_names, where=where)
     V = np.ascontiguousarray(V, dtype=np.float64)
@@ -88,7 +89,8 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
         t0 = time.perf_counter()
         Vc, Fc, finfo = fill_holes(Vp, p.faces, where=pwhere, return_info=True)
         fill_s = time.perf_counter() - t0
-        m = spherical_map(Vc, Fc, mass_faces=len(p.faces), method=method, compare_below=compare_below)
+        m = spherical_map(Vc, Fc, mass_faces=len(p.faces), method=method, compare_below=compare_below,
+                          balanced=balanced)
         n = len(p.vertices)
         q_t = map_quality(Vp, p.faces, m.sphere[:n])
         q_c = map_quality(Vc, Fc, m.sphere)
@@ -100,7 +102,8 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
             "euler": int(euler_characteristic(Fc, len(Vc))), "genus": 0,
             "flips": q_c["flips"], "flips_template": q_t["flips"],
             "flipped_area_fraction": q_c["flipped_area_fraction"],
-            "method": m.method, "seconds": round(m.seconds, 6), "fill_seconds": round(fill_s, 6),
+            "map_method": method, "method": m.method, "seconds": round(m.seconds, 6),
+            "fill_seconds": round(fill_s, 6),
             "big_face": m.info.get("big_face"), "centre_iterations": m.info.get("centre_iterations"),
             "fill_loops": finfo["loops"], "closed_min_relative_area": q_c["min_relative_area"],
         }
@@ -112,6 +115,15 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
         edges = np.linalg.norm(m.sphere[:n][p.faces] - m.sphere[:n][np.roll(p.faces, -1, axis=1)], axis=2)
         rec["min_sphere_edge"] = float(edges.min())
         rec["crowded_edges"] = int((edges < CROWDED_EDGE).sum())
+        # every candidate map with its figures (method, flips, angle error, log-area std, min edge, s)
+        rec["candidates"] = [{k: a[k] for k in ("method", "method_name", "big_face", "tol", "flips",
+                                                "angle_error_mean", "log_area_std", "min_sphere_edge",
+                                                "seconds", "chosen", "error") if k in a}
+                             for a in m.info.get("attempts", [])]
+        if "balanced" in m.info:
+            b = m.info["balanced"]
+            rec["conformal_method"] = m.info["conformal_method"]
+            rec["balanced"] = {k: (round(v, 6) if k == "seconds" else v) for k, v in b.items()}
         if strict and (rec["flips"] > 0 or not q_c["finite"]):
             raise UserError(f"{pwhere}: spherical map has {rec['flips']} flipped faces after every method "
                             f"({', '.join(a['method'] for a in m.info.get('attempts', []))}); the part may be too long "
@@ -125,7 +137,9 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
 
 def save_parameterization(p: Parameterization, out_dir, *, overwrite: bool = False) -> Path:
     """Write ``sphere.npz`` and ``quality.json`` into ``out_dir`` atomically (must not exist or be empty)."""
+    methods = sorted({str(q.get("map_method", "auto")) for q in p.quality}) or ["auto"]
     arrays = {"part": p.part.astype(np.int64), "sphere": p.sphere.astype(np.float64),
+              "map_method": np.array(",".join(methods)),   # checked by the runs (benchmarks/rundata.py)
               "theta_phi": p.theta_phi.astype(np.float64),
               "part_ids": np.array([c.part_id for c in p.parts], dtype=np.int64)}
     for i, c in enumerate(p.parts):
@@ -183,6 +197,27 @@ def load_labels(path, n_vertices: int) -> np.ndarray:
     return lab.astype(np.int64)
 
 
+BALANCED_KEYS = {"alpha": float, "goal_log_area_std": float, "goal_min_edge": float, "max_sweeps": int}
+
+
+def balanced_settings(node) -> dict:
+    """``balanced.*`` of conf/parameterize.yaml → keyword arguments of ``balanced_map`` (checked)."""
+    if node is None:
+        return {}
+    out = {}
+    for k in node:
+        if k not in BALANCED_KEYS:
+            raise UserError(f"balanced.{k}: unknown key (one of {', '.join(BALANCED_KEYS)})")
+        try:
+            v = BALANCED_KEYS[k](node[k])
+        except (TypeError, ValueError):
+            raise UserError(f"balanced.{k}: must be a number, got {node[k]!r}") from None
+        if not v > 0 or not np.isfinite(v):
+            raise UserError(f"balanced.{k}: must be positive, got {node[k]!r}")
+        out[k] = v
+    return out
+
+
 def run(cfg) -> Path:
     """The entry point's work on a plain config (mapping with mesh, out, labels, …)."""
     get = cfg.get
@@ -201,8 +236,9 @@ def run(cfg) -> Path:
     map_method = str(get("map_method", "auto"))
     if map_method not in MAP_METHODS:
         raise UserError(f"map_method: must be one of {', '.join(MAP_METHODS)}, got {map_method!r}")
+    balanced = balanced_settings(get("balanced"))
     p = parameterize(V, F, labels, names, method=map_method,
-                     compare_below=int(get("compare_below", 2000)), where=str(mesh))
+                     compare_below=int(get("compare_below", 2000)), where=str(mesh), balanced=balanced)
     save_parameterization(p, out)
     for q in p.quality:
         print(f"part {q['part']} {q['name']}: {q['vertices']} v (+{q['fill_vertices']} fill), flips {q['flips']}, "
@@ -214,6 +250,14 @@ def run(cfg) -> Path:
                   f"{CROWDED_EDGE:g} on the sphere (min {q['min_sphere_edge']:.1e}; area distortion log std "
                   f"{q['log_area_std']:.1f}): the conformal map crowds this part's vertices; split it into "
                   "shorter, rounder parts (labels=…)", file=sys.stderr)
+    for q in p.quality:
+        b = q.get("balanced")
+        if b and not b["goal_reached"]:
+            print(f"warning: {mesh}: part {q['part']} ({q['name']}): balanced map did not reach its goal within "
+                  f"balanced.max_sweeps={b['max_sweeps']} (log-area std {b['log_area_std']:.2f}, goal ≤ "
+                  f"{b['goal_log_area_std']:g}; min sphere edge {b['min_sphere_edge']:.1e}, goal ≥ "
+                  f"{b['goal_min_edge']:g}); the map written is flip-free but less balanced — raise "
+                  "balanced.max_sweeps or lower balanced.alpha", file=sys.stderr)
     print(f"wrote {out / 'sphere.npz'} and {out / 'quality.json'}")
     return out
 

@@ -407,23 +407,51 @@ def _angle_error(V, F, S) -> float:
     return float(np.degrees(np.abs(_corner_angles(S, F) - _corner_angles(V, F))).mean())
 
 
-MAP_METHODS = ("auto", "choi", "cmcf")
+MAP_METHODS = ("auto", "choi", "cmcf", "balanced")
+
+
+def candidate_figures(V, F, S) -> dict:
+    """The figures ``quality.json`` lists for one candidate map over faces F: flips (det ≤ 0),
+    mean angle error (degrees), std of the log area ratio and the shortest sphere edge."""
+    if not np.isfinite(S).all():
+        return {"flips": int(len(F)), "angle_error_mean": float("inf"), "log_area_std": float("inf"),
+                "min_sphere_edge": 0.0}
+    from data_pipelines.balanced import area_figures
+
+    std, edge = area_figures(V, F, S)
+    return {"flips": int((face_dets(S, F) <= 0).sum()), "angle_error_mean": _angle_error(V, F, S),
+            "log_area_std": std, "min_sphere_edge": edge}
 
 
 def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool = True,
-                  compare_below: int = 2000, max_triangles: int = 6) -> SphereMap:
+                  compare_below: int = 2000, max_triangles: int = 6, balanced: dict | None = None) -> SphereMap:
     """Map a closed genus-0 mesh to the unit sphere; see the module docstring.
 
     ``mass_faces``: faces used for the centring masses and for choosing between candidate maps
     (an int k = the first k faces, a boolean mask or an index array; default all faces).
-    ``method``: "auto" (Choi, retries, cMCF fallback; cMCF also compared on small meshes),
-    "choi" (Choi with retries, cMCF only as fallback) or "cmcf".
+    ``method``: "auto" (every Choi big-triangle candidate; cMCF as well on parts with at most
+    ``compare_below`` vertices or when no Choi map is valid), "choi" (Choi candidates, cMCF only as
+    fallback), "cmcf", or "balanced" (the "auto" map, then ``balanced.balanced_map`` with the
+    keyword arguments ``balanced``). Of the candidates the flip-free, centred one with the lowest
+    mean angle error on ``mass_faces`` is kept, whatever the part's size; ``info["attempts"]`` lists
+    every candidate with its figures (``candidate_figures``) and seconds.
     """
     t0 = time.perf_counter()
     V = np.ascontiguousarray(V, dtype=np.float64)
     F = np.ascontiguousarray(F, dtype=np.int64)
     if method not in MAP_METHODS:
-        raise ValueError(f"method must be auto, choi or cmcf, got {method!r}")
+        raise ValueError(f"method must be one of {', '.join(MAP_METHODS)}, got {method!r}")
+    if method == "balanced":
+        from data_pipelines.balanced import balanced_map
+
+        m = spherical_map(V, F, mass_faces=mass_faces, method="auto", centre=centre,
+                          compare_below=compare_below, max_triangles=max_triangles)
+        if not _valid(m.sphere, F):     # nothing flip-free to start from: report the conformal map
+            return m
+        k = mass_faces if mass_faces is None or np.isscalar(mass_faces) else np.asarray(mass_faces)
+        S, binfo = balanced_map(V, F, m.sphere, mass_faces=k, **(balanced or {}))
+        info = dict(m.info, balanced=binfo, conformal_method=m.method)
+        return SphereMap(sphere=S, method=m.method + "+balanced", seconds=time.perf_counter() - t0, info=info)
     if mass_faces is None:
         mf = np.arange(len(F))
     elif np.isscalar(mass_faces):
@@ -449,9 +477,21 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
         return r[3] and r[4]
 
     attempts, results = [], []
+
+    def record(r, base, t_start):
+        r[2]["attempt"] = len(attempts)
+        fig = candidate_figures(V, Fm, r[1])
+        fig["flips"] = _flip_count_all(r[1], F)          # over every closed face, as validated
+        attempts.append({**base, "method_name": r[0], "valid": r[3], "centred": r[4], **fig,
+                         "seconds": round(time.perf_counter() - t_start, 6)})
+        results.append(r)
+
     if method in ("auto", "choi"):
         L = igl.cotmatrix(V, F)
+        # every big-triangle candidate: which one gives the best map depends on the mesh, not on
+        # its size (the first valid one left mirror-image parts with maps 0.8-2.4° apart)
         for f in big_triangle_candidates(V, F)[:max_triangles]:
+            ts = time.perf_counter()
             try:
                 with np.errstate(all="ignore"):
                     r = finish(choi_map(V, F, f, L), "choi")
@@ -460,12 +500,11 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
                                  "error": f"{type(exc).__name__}: {exc}"})
                 continue
             r[2]["big_face"] = f
-            attempts.append({"method": "choi", "big_face": f, "valid": r[3], "centred": r[4]})
-            results.append(r)
-            if good(r):
-                break
+            record(r, {"method": "choi", "big_face": f}, ts)
+    # cMCF costs 100 factorisations: on large parts only when no Choi map is valid
     if method == "cmcf" or not any(good(r) for r in results) or (method == "auto" and len(V) <= compare_below):
         for tol in (1e-4, 0.0):   # early-stopped flow first, the full 100 steps if that is not valid
+            ts = time.perf_counter()
             try:
                 with np.errstate(all="ignore"):
                     r = finish(cmcf_map(V, F, tol=tol), "cmcf")
@@ -473,8 +512,7 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
                 attempts.append({"method": "cmcf", "tol": tol, "valid": False, "centred": False,
                                  "error": f"{type(exc).__name__}: {exc}"})
                 continue
-            attempts.append({"method": "cmcf", "tol": tol, "valid": r[3], "centred": r[4]})
-            results.append(r)
+            record(r, {"method": "cmcf", "tol": tol}, ts)
             if good(r):
                 break
 
@@ -486,9 +524,16 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
         raise UserError("spherical map: every method failed numerically ("
                         + "; ".join(a.get("error", "") for a in attempts) + "); the part may be too long "
                         "and thin or badly triangulated — split it into shorter parts")
-    name, S, info, _, _ = min(results, key=rank)
+    name, S, info, _, _ = min(results, key=rank)     # min: the first of equal ranks (stable)
+    for i, a in enumerate(attempts):
+        a["chosen"] = i == info.get("attempt")
     info = dict(info, attempts=attempts)
     return SphereMap(sphere=S, method=name, seconds=time.perf_counter() - t0, info=info)
+
+
+def _flip_count_all(S: np.ndarray, F: np.ndarray) -> int:
+    """Faces with det ≤ 0 (or a non-finite map: all), as ``map_quality`` counts them."""
+    return int(len(F)) if not np.isfinite(S).all() else int((face_dets(S, F) <= 0).sum())
 
 
 # ----------------------------------------------------------------------------------------------

@@ -270,6 +270,10 @@ CASES: dict[str, Case] = {
         r"prepared dataset not found \(cfg\.paths\.prepared\); build it with `python -m data_pipelines\.prepare"),
     "sphere_mismatch": Case("train", "sphere map of 500 vertices for a 540-vertex template",
         case_sphere_mismatch, r"sphere map has 500 vertices but the template in .* has 540"),
+    "sphere_map_mismatch": Case("train", "sphere_map=balanced on a sphere map built with map_method auto",
+        lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "sphere_map=balanced")),
+        r"sphere\.npz: field 'map_method' is 'auto' but the run's sphere_map is 'balanced'; build it with "
+        r"`python -m data_pipelines\.parameterize .* map_method=balanced`"),
     "impossible_budget": Case("train", "params.budget=100 for sis",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "params.budget=100")),
         r"params\.budget: 100 is below the smallest possible sis decoder"),

@@ -151,7 +151,7 @@ def test_map_method_override_through_hydra(tmp_path):
     run(cfg)
     quality = json.loads((tmp_path / "out" / "quality.json").read_text())
     assert all(q["method"].startswith("cmcf") for q in quality), [q["method"] for q in quality]
-    with pytest.raises(UserError, match="map_method: must be one of auto, choi, cmcf, got 'tutte'"):
+    with pytest.raises(UserError, match="map_method: must be one of auto, choi, cmcf, balanced, got 'tutte'"):
         run(bad)
     assert not (tmp_path / "bad").exists()
 

@@ -51,8 +51,15 @@ def test_david_reference_values(shared_fixture, capsys):
     m = spherical_map(V, F)
     check_map(V, F, m.sphere)
     q = map_quality(V, F, m.sphere)
-    assert m.method == "choi+centre" and m.info["big_face"] == 12763
-    assert q["flips"] == 0 and q["angle_error_mean"] <= 0.898 + 0.05
+    # Choi's own rule (most regular face) is the first candidate; every candidate is mapped and the
+    # flip-free one with the lowest angle error is kept (here another big triangle: 7213)
+    tried = [a for a in m.info["attempts"] if a["method"] == "choi"]
+    assert tried[0]["big_face"] == 12763 and len(tried) == 6
+    chosen = [a for a in m.info["attempts"] if a["chosen"]]
+    assert len(chosen) == 1 and chosen[0]["big_face"] == m.info["big_face"] and m.method == "choi+centre"
+    valid = [a["angle_error_mean"] for a in m.info["attempts"] if a["valid"] and a["centred"]]
+    assert q["angle_error_mean"] == pytest.approx(min(valid), rel=1e-12)
+    assert q["flips"] == 0 and q["angle_error_mean"] <= tried[0]["angle_error_mean"] <= 0.898 + 0.05
     assert q["centroid_norm"] < 1e-10
     raw = _orient(choi_map(V, F, 12763), F)
     q0 = map_quality(V, F, raw)

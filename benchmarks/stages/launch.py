@@ -303,6 +303,8 @@ def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]
     template = prepared / "template.ply"
     if stage == "parameterize":
         cmd = py + ["data_pipelines.parameterize", f"mesh={template}", f"out={cfg.paths.sphere}"]
+        # the main config's sphere_map picks the map (the train runs check that the built map has it)
+        cmd.append(f"map_method={OmegaConf.select(cfg, 'sphere_map', default='auto')}")
         if (prepared / "labels.npy").is_file():
             cmd.append(f"labels={prepared / 'labels.npy'}")
         # part names (by label value, or by component in order of smallest vertex id)
