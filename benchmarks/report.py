@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import pandas as pd
 import yaml
 
 from benchmarks import plots, tables
@@ -239,6 +240,20 @@ def report_dvc_sweep(name: str, out_root: Path, repo: Path = Path(".")) -> list[
     return written
 
 
+SPHERE_MAP_RUNS = Path("runs") / "sphere_map"   # under the results root: <map>/<task>/<dataset>/<method>/metrics.json
+
+
+def sphere_map_comparison(out_root: Path):
+    """Per-part rows of the committed sphere-map comparison runs (results/runs/sphere_map/, issue 9:
+    the same runs with sphere_map=auto and =balanced; commands in results/README.md)."""
+    root = Path(out_root) / SPHERE_MAP_RUNS
+    runs = []
+    for path in sorted(root.glob("*/*/*/*/metrics.json")):
+        _, task, ds, method = path.parent.relative_to(root).parts
+        runs.append(Run(task, ds, method, str(path.parent), load_metrics(path, task)))
+    return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")
+
+
 def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
            strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None) -> list[Path]:
     """Write every results/ file from the runs under ``runs_root``; returns the paths written."""
@@ -257,7 +272,8 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
                                         "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
     written += plots.plot_points_curves(sr_df, ["sis_local", "sis_wo_fusion"], fig / "ablation",
                                         "Ablation: SIS with vs without feature fusion")
-    written += tables.write_per_part(tables.per_part_frame([*recon, *sr]), tab)
+    written += tables.write_per_part(pd.concat([tables.per_part_frame([*recon, *sr]), sphere_map_comparison(out_root)],
+                                               ignore_index=True), tab)
 
     counts, missing_p = {}, []
     for ds in datasets:

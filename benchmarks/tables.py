@@ -410,7 +410,8 @@ QUALITY_MD_COLUMNS = {  # column → (header, decimals or None for integers / te
     "flips": ("flips", None), "flipped_area_fraction": ("flipped area", 4),
     "angle_error_mean": ("angle err. mean (°)", 3), "angle_error_median": ("median (°)", 3),
     "angle_error_p99": ("p99 (°)", 3), "log_area_std": ("std log area ratio", 3),
-    "min_relative_area": ("min rel. area", 4), "centroid_norm": ("centroid norm", 2), "seconds": ("seconds", 2),
+    "min_relative_area": ("min rel. area", 4), "min_sphere_edge": ("min sphere edge", 2),
+    "centroid_norm": ("centroid norm", 2), "seconds": ("seconds", 2),
 }
 
 
@@ -428,7 +429,7 @@ def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
                 cells.append(v)
             elif dec is None:
                 cells.append(fmt_int(v) if not isinstance(v, (bool, np.bool_)) else fmt_number(v))
-            elif c == "centroid_norm" and math.isfinite(_num(v)):
+            elif c in ("centroid_norm", "min_sphere_edge") and math.isfinite(_num(v)):
                 cells.append(f"{_num(v):.1e}")
             else:
                 cells.append(fmt_number(_num(v), dec))
@@ -447,33 +448,40 @@ def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
 
 
 # -- per-part errors -----------------------------------------------------------------------------
-def per_part_frame(runs: Iterable[Run]) -> pd.DataFrame:
+def per_part_frame(runs: Iterable[Run], source: str = "pipeline") -> pd.DataFrame:
     """One row per dataset × task × method × part: mean per-vertex L2 (mm) over the part's vertices
-    (``l2_mm_by_part``; super-resolution at the training input size)."""
+    (``l2_mm_by_part``; super-resolution at the training input size), with the run's sphere map
+    (``sphere_map`` in metrics.json; runs before the key: auto) and where the run comes from."""
     rows = []
     for r in runs:
-        for part, value in ((r.metrics or {}).get("l2_mm_by_part") or {}).items():
+        m = r.metrics or {}
+        for part, value in (m.get("l2_mm_by_part") or {}).items():
             rows.append({"dataset": r.dataset, "task": r.task, "method": r.method, "part": part,
-                         "l2_mm": _num(value), "profile": profile_name(r.metrics)})
-    return pd.DataFrame(rows, columns=["dataset", "task", "method", "part", "l2_mm", "profile"])
+                         "l2_mm": _num(value), "sphere_map": str(m.get("sphere_map", "auto")),
+                         "source": source, "profile": profile_name(r.metrics)})
+    return pd.DataFrame(rows, columns=["dataset", "task", "method", "part", "l2_mm", "sphere_map", "source",
+                                       "profile"])
 
 
 def write_per_part(df: pd.DataFrame, out_dir: Path) -> list[Path]:
-    """per_part.csv (long form) and per_part.md (per dataset: method × part)."""
+    """per_part.csv (long form) and per_part.md (per dataset and source: method × part)."""
     out_dir = Path(out_dir)
     md = ["# L2 error (mm) per template part\n",
           f"**{profile_label(df)}.** Mean per-vertex L2 error over the test set and the part's vertices; "
           "super-resolution methods at their training input size (1,000 nominal points). Shows where a "
           "whole-mesh error comes from (e.g. the limbs, whose sphere maps are the most distorted: see "
-          "`parameterization_quality.md`).\n"]
-    for ds, g in df.groupby("dataset", sort=False):
+          "`parameterization_quality.md`). `sphere map`: the template's sphere map (`sphere_map`: auto = "
+          "the paper's conformal map, balanced = area-corrected, `data_pipelines/balanced.py`).\n"]
+    for (ds, source), g in df.groupby(["dataset", "source"], sort=False):
         parts = list(dict.fromkeys(g["part"]))
-        header = ["task", "method", *parts]
+        header = ["task", "method", "sphere map", *parts]
         rows = []
-        for (task, method), h in g.groupby(["task", "method"], sort=False):
+        for (task, method, smap), h in g.groupby(["task", "method", "sphere_map"], sort=False):
             vals = dict(zip(h["part"], h["l2_mm"]))
-            rows.append([task, paper.METHOD_LABELS.get(method, method), *(fmt_number(vals.get(p)) for p in parts)])
-        md += [f"## {ds}\n", markdown_table(header, rows, "ll" + "r" * len(parts)), ""]
+            rows.append([task, paper.METHOD_LABELS.get(method, method), smap,
+                         *(fmt_number(vals.get(p)) for p in parts)])
+        title = ds if source == "pipeline" else f"{ds}: {source}"
+        md += [f"## {title}\n", markdown_table(header, rows, "lll" + "r" * len(parts)), ""]
     return [write_csv(df, out_dir / "per_part.csv"), _write_text(out_dir / "per_part.md", "\n".join(md))]
 
 

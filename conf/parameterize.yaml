@@ -13,6 +13,7 @@ part_names: null    # optional list of names indexed by part id
 # The pipeline sets it from the main config's `sphere_map` (conf/config.yaml).
 map_method: auto
 compare_below: 2000 # auto: also run cMCF on parts with at most this many closed-part vertices
+big_triangles: 6    # Choi big-triangle candidates mapped per part (each costs one Choi map); the best is kept
 balanced:           # map_method=balanced: the conformal map, then data_pipelines.balanced.balanced_map
   alpha: 0.5              # weight of the conformal energy against the area energy
   goal_log_area_std: 1.0  # stop once std log(sphere/mesh area) <= this ...

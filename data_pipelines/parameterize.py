@@ -11,8 +11,15 @@ sphere (``spherical.spherical_map``) and writes, atomically:
   the closed part's first rows), ``p<i>_faces`` (closed faces, local; the first
   ``p<i>_n_template_faces`` rows are the part's template faces), ``p<i>_sphere`` (closed rows,
   fill vertices last) and ``part_ids`` (P,), for dense decoding inside fill patches;
+  and ``map_method`` (the ``map_method`` it was built with; the runs check it against ``sphere_map``);
 * ``<dir>/quality.json``: one object per part (``map_quality`` statistics over the part's template
-  faces; ``flips`` over all closed faces).
+  faces, ``min_sphere_edge`` and ``log_area_std`` included; ``flips`` over all closed faces), with
+  ``candidates`` (every candidate map: method, flips, angle error, log-area std, min sphere edge,
+  seconds, chosen) and, for ``map_method=balanced``, ``balanced`` (sweeps, goal_reached, figures
+  before and after) and ``conformal_method``.
+
+``map_method=balanced`` (conf/parameterize.yaml ``balanced.*``): a part whose map does not reach the
+goal within ``balanced.max_sweeps`` gets a warning naming it; its map is still flip-free and written.
 
 Exit 0 only when every part is closed genus 0 with 0 flipped faces; otherwise ``error: …`` on
 stderr, exit 2, and no output directory.
@@ -71,7 +78,8 @@ CROWDED_EDGE = 1e-6
 
 
 def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", compare_below: int = 2000,
-                 strict: bool = True, where: str = "template", balanced: dict | None = None) -> Parameterization:
+                 strict: bool = True, where: str = "template", balanced: dict | None = None,
+                 max_triangles: int = 6) -> Parameterization:
     """Split, close and map every part of (V, F); see the module docstring.
 
     ``strict``: raise ``UserError`` when a part cannot be mapped without flipped faces.
@@ -90,7 +98,7 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
         Vc, Fc, finfo = fill_holes(Vp, p.faces, where=pwhere, return_info=True)
         fill_s = time.perf_counter() - t0
         m = spherical_map(Vc, Fc, mass_faces=len(p.faces), method=method, compare_below=compare_below,
-                          balanced=balanced)
+                          max_triangles=max_triangles, balanced=balanced)
         n = len(p.vertices)
         q_t = map_quality(Vp, p.faces, m.sphere[:n])
         q_c = map_quality(Vc, Fc, m.sphere)
@@ -237,8 +245,11 @@ def run(cfg) -> Path:
     if map_method not in MAP_METHODS:
         raise UserError(f"map_method: must be one of {', '.join(MAP_METHODS)}, got {map_method!r}")
     balanced = balanced_settings(get("balanced"))
-    p = parameterize(V, F, labels, names, method=map_method,
-                     compare_below=int(get("compare_below", 2000)), where=str(mesh), balanced=balanced)
+    big = get("big_triangles", 6)
+    if not isinstance(big, int) or isinstance(big, bool) or big < 1:
+        raise UserError(f"big_triangles: must be a positive integer, got {big!r}")
+    p = parameterize(V, F, labels, names, method=map_method, compare_below=int(get("compare_below", 2000)),
+                     where=str(mesh), balanced=balanced, max_triangles=big)
     save_parameterization(p, out)
     for q in p.quality:
         print(f"part {q['part']} {q['name']}: {q['vertices']} v (+{q['fill_vertices']} fill), flips {q['flips']}, "

@@ -12,12 +12,18 @@ Pipeline (all float64):
 2. Möbius centring (Baden, Crane & Kazhdan, "Möbius registration", SGP 2018): Gauss–Newton on the
    mass-weighted centre of face directions until |C| < 1e-10; masses = original 3-D face areas
    (only the given ``mass_faces``, i.e. without hole-fill faces).
-3. Validation (finite, unit rows, no face with det(s_i, s_j, s_k) ≤ 0 in face order); on failure
-   other big triangles (large and regular faces) are tried, then conformalized mean curvature flow
-   (Kazhdan, Solomon & Ben-Chen, SGP 2012: frozen cotangent stiffness, lumped mass updated each
-   step, 100 steps of δ = 0.1, radial projection) + centring.
-   Small parts (≤ ``compare_below`` vertices) also run cMCF and keep the map with the lower mean
-   angle error: on coarse, nearly round meshes Choi's map is markedly worse (notes §2.2).
+3. Validation (finite, unit rows, no face with det(s_i, s_j, s_k) ≤ 0 in face order). Every
+   big-triangle candidate (Choi's most regular face, then large and regular faces) is mapped, on
+   every part size; conformalized mean curvature flow (Kazhdan, Solomon & Ben-Chen, SGP 2012:
+   frozen cotangent stiffness, lumped mass updated each step, 100 steps of δ = 0.1, radial
+   projection) + centring is a further candidate on parts of ≤ ``compare_below`` vertices (on
+   coarse, nearly round meshes Choi's map is markedly worse, notes §2.2) and the fallback when no
+   Choi map is valid. Of the flip-free, centred candidates the one with the lowest mean angle error
+   on the template faces is kept (which big triangle is best depends on the mesh: stopping at the
+   first valid one left mirror-image limbs 0.8° apart). Cost: one Choi map per candidate (6 by
+   default), i.e. about 5–6× the single map on large meshes.
+4. ``method="balanced"``: the map of 1–3, then ``data_pipelines.balanced.balanced_map`` (a
+   flip-free area correction until log-area std and the shortest sphere edge meet a goal).
 
 Orientation convention: every face has det(s_i, s_j, s_k) > 0 in the input's face order, whatever
 the input's global orientation (an inward-oriented input gives the mirror image).
@@ -518,7 +524,9 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
 
     def rank(r):
         err = _angle_error(V, Fm, r[1]) if np.isfinite(r[1]).all() else np.inf
-        return (not r[3], not r[4], err)
+        # rounded: candidates congruent by a symmetry of the mesh tie exactly, not by round-off
+        # (a rigid motion of the input must not change the choice)
+        return (not r[3], not r[4], round(err, 9))
 
     if not results:
         raise UserError("spherical map: every method failed numerically ("

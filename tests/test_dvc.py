@@ -141,6 +141,21 @@ def test_launcher_forwards_changed_leaves(tmp_path):
                        "out=data/hierarchy/synth_face-full"]
 
 
+def test_sphere_map_flows_through_the_parameterize_stage():
+    """`-S sphere_map=balanced`: the parameterize stage builds the balanced map (dvc.yaml lists the
+    key as its parameter) and the train runs get the key (their run data check compares it)."""
+    spec = yaml.safe_load((REPO / "dvc.yaml").read_text())
+    assert "sphere_map" in spec["stages"]["parameterize"]["do"]["params"]
+    default = launch.composed_params(["profile=test"])
+    cmd, _ = launch.build_command("parameterize", {"dataset": "synth_body"}, default)
+    assert cmd[-1] == "map_method=auto"
+    params = launch.composed_params(["profile=test", "sphere_map=balanced"])
+    cmd, _ = launch.build_command("parameterize", {"dataset": "synth_body"}, params)
+    assert cmd[2] == "data_pipelines.parameterize" and cmd[-1] == "map_method=balanced"
+    cmd, cfg = launch.build_command("train", {"dataset": "synth_body", "method": "sis", "task": "reconstruction"}, params)
+    assert "sphere_map=balanced" in cmd and cfg.sphere_map == "balanced"
+
+
 def test_launcher_rejects_inconsistent_params():
     params = launch.composed_params()
     params["paths"]["prepared"] = "somewhere/else"
