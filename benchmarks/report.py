@@ -342,7 +342,7 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 |---|---|---|
 | `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/reconstruction/<dataset>/<method>/metrics.json` |
 | `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/super_resolution/<dataset>/<method>/metrics.json` |
-| `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from | `report` stage, from each run's `l2_mm_by_part` |
+| `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from; column `sphere_map` (auto = the paper's conformal map, balanced = area-corrected); also the rows of the sphere-map comparison (`runs/sphere_map/` below) | `report` stage, from each run's `l2_mm_by_part` |
 | `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/params/<dataset>/params.json` (`count_params` stage: `python -m benchmarks.params`) |
 | `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
 | `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset | `report` stage |
@@ -351,6 +351,7 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
 | `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
+| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | by hand, commands below (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
 
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
