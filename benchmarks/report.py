@@ -354,6 +354,26 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | by hand, commands below (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
 
+**Sphere map and SIS (issue 9).** The area-balanced sphere map (`sphere_map=balanced`: on every
+synth_body part sphere edges ≥ 1e-3 and log-area std ≤ 1.0, where the conformal map has edges of
+4e-6 and log-area std 6.5 on the limbs; limb angle error 15–22° → 34–36°) did not improve SIS on
+synth_body in the quick profile: reconstruction L2 22.36 → 22.91 mm (SIS), super-resolution
+11.19 → 11.31 mm (SIS local, 1,000 points), arms 49.8/56.2 → 56.5/54.5 mm and 49.1/13.8 → 48.7/12.9 mm
+(left/right; one seed, 5 epochs), so the default stays the paper's conformal map (rows
+`sphere-map comparison` in `tables/per_part.md`). Commands (the data under an ignored folder):
+
+```bash
+D=runs/sphere_map/data; P=$D/prepared/synth_body-small
+python -m data_pipelines.prepare dataset=synth_body paths.data=$D
+python -m data_pipelines.parameterize mesh=$P/template.ply labels=$P/labels.npy \
+  part_names=[head,torso,left_arm,right_arm,left_leg,right_leg] out=$D/sphere/synth_body-small-auto
+python -m data_pipelines.parameterize ... out=$D/sphere/synth_body-small-balanced map_method=balanced
+python -m data_pipelines.hierarchy mesh=$P/template.ply out=$D/hierarchy/synth_body-small
+python -m benchmarks.train dataset=synth_body method=sis task=reconstruction profile=quick paths.data=$D \
+  paths.sphere=$D/sphere/synth_body-small-<map> sphere_map=<map> hydra.run.dir=runs/sphere_map/<map>/reconstruction/synth_body/sis
+# the same with method=sis_local task=super_resolution; <map> = auto | balanced
+```
+
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
 Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded, human views.
 """
