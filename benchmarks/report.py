@@ -365,12 +365,10 @@ synth_body in the quick profile: reconstruction L2 22.36 → 22.91 mm (SIS), sup
 ```bash
 D=runs/sphere_map/data; P=$D/prepared/synth_body-small
 python -m data_pipelines.prepare dataset=synth_body paths.data=$D
-python -m data_pipelines.parameterize mesh=$P/template.ply labels=$P/labels.npy \
-  part_names=[head,torso,left_arm,right_arm,left_leg,right_leg] out=$D/sphere/synth_body-small-auto
+python -m data_pipelines.parameterize mesh=$P/template.ply labels=$P/labels.npy part_names=[head,torso,left_arm,right_arm,left_leg,right_leg] out=$D/sphere/synth_body-small-auto
 python -m data_pipelines.parameterize ... out=$D/sphere/synth_body-small-balanced map_method=balanced
 python -m data_pipelines.hierarchy mesh=$P/template.ply out=$D/hierarchy/synth_body-small
-python -m benchmarks.train dataset=synth_body method=sis task=reconstruction profile=quick paths.data=$D \
-  paths.sphere=$D/sphere/synth_body-small-<map> sphere_map=<map> hydra.run.dir=runs/sphere_map/<map>/reconstruction/synth_body/sis
+python -m benchmarks.train dataset=synth_body method=sis task=reconstruction profile=quick paths.data=$D paths.sphere=$D/sphere/synth_body-small-<map> sphere_map=<map> hydra.run.dir=runs/sphere_map/<map>/reconstruction/synth_body/sis
 # the same with method=sis_local task=super_resolution; <map> = auto | balanced
 ```
 
