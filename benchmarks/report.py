@@ -18,6 +18,7 @@ from pathlib import Path
 from typing import Any, Sequence
 
 import numpy as np
+import pandas as pd
 import yaml
 
 from benchmarks import plots, tables
@@ -239,6 +240,20 @@ def report_dvc_sweep(name: str, out_root: Path, repo: Path = Path(".")) -> list[
     return written
 
 
+SPHERE_MAP_RUNS = Path("runs") / "sphere_map"   # under the results root: <map>/<task>/<dataset>/<method>/metrics.json
+
+
+def sphere_map_comparison(out_root: Path):
+    """Per-part rows of the committed sphere-map comparison runs (results/runs/sphere_map/, issue 9:
+    the same runs with sphere_map=auto and =balanced; commands in results/README.md)."""
+    root = Path(out_root) / SPHERE_MAP_RUNS
+    runs = []
+    for path in sorted(root.glob("*/*/*/*/metrics.json")):
+        _, task, ds, method = path.parent.relative_to(root).parts
+        runs.append(Run(task, ds, method, str(path.parent), load_metrics(path, task)))
+    return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")
+
+
 def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
            strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None) -> list[Path]:
     """Write every results/ file from the runs under ``runs_root``; returns the paths written."""
@@ -257,7 +272,8 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
                                         "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
     written += plots.plot_points_curves(sr_df, ["sis_local", "sis_wo_fusion"], fig / "ablation",
                                         "Ablation: SIS with vs without feature fusion")
-    written += tables.write_per_part(tables.per_part_frame([*recon, *sr]), tab)
+    written += tables.write_per_part(pd.concat([tables.per_part_frame([*recon, *sr]), sphere_map_comparison(out_root)],
+                                               ignore_index=True), tab)
 
     counts, missing_p = {}, []
     for ds in datasets:
@@ -326,7 +342,7 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 |---|---|---|
 | `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/reconstruction/<dataset>/<method>/metrics.json` |
 | `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/super_resolution/<dataset>/<method>/metrics.json` |
-| `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from | `report` stage, from each run's `l2_mm_by_part` |
+| `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from; column `sphere_map` (auto = the paper's conformal map, balanced = area-corrected); also the rows of the sphere-map comparison (`runs/sphere_map/` below) | `report` stage, from each run's `l2_mm_by_part` |
 | `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/params/<dataset>/params.json` (`count_params` stage: `python -m benchmarks.params`) |
 | `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
 | `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset | `report` stage |
@@ -334,8 +350,27 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/qualitative.{png,pdf}` | per-vertex error colour maps of test mesh 0, SIS (local) vs BCI, 1000 input points | `report` stage, from each run's `qualitative.npz` |
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
-| `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
+| `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames; `dataset_synth_face.png` is generator 5 (lips rolled inward into the mouth, flared saddle neck, like COMA's template) | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
+| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | by hand, commands below (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
+
+**Sphere map and SIS (issue 9).** The area-balanced sphere map (`sphere_map=balanced`: on every
+synth_body part sphere edges ≥ 1e-3 and log-area std ≤ 1.0, where the conformal map has edges of
+4e-6 and log-area std 6.5 on the limbs; limb angle error 15–22° → 34–36°) did not improve SIS on
+synth_body in the quick profile: reconstruction L2 22.36 → 22.91 mm (SIS), super-resolution
+11.19 → 11.31 mm (SIS local, 1,000 points), arms 49.8/56.2 → 56.5/54.5 mm and 49.1/13.8 → 48.7/12.9 mm
+(left/right; one seed, 5 epochs), so the default stays the paper's conformal map (rows
+`sphere-map comparison` in `tables/per_part.md`). Commands (the data under an ignored folder):
+
+```bash
+D=runs/sphere_map/data; P=$D/prepared/synth_body-small
+python -m data_pipelines.prepare dataset=synth_body paths.data=$D
+python -m data_pipelines.parameterize mesh=$P/template.ply labels=$P/labels.npy part_names=[head,torso,left_arm,right_arm,left_leg,right_leg] out=$D/sphere/synth_body-small-auto
+python -m data_pipelines.parameterize ... out=$D/sphere/synth_body-small-balanced map_method=balanced
+python -m data_pipelines.hierarchy mesh=$P/template.ply out=$D/hierarchy/synth_body-small
+python -m benchmarks.train dataset=synth_body method=sis task=reconstruction profile=quick paths.data=$D paths.sphere=$D/sphere/synth_body-small-<map> sphere_map=<map> hydra.run.dir=runs/sphere_map/<map>/reconstruction/synth_body/sis
+# the same with method=sis_local task=super_resolution; <map> = auto | balanced
+```
 
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
 Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded, human views.
