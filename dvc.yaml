@@ -5,7 +5,12 @@
 # (.dvc/config: hydra.enabled). Every stage runs through benchmarks/stages/launch.py, which turns
 # params.yaml into the Hydra overrides of the stage's entry point (profile=<profile_name> plus
 # every leaf changed from conf/'s defaults) and prints the exact command; see its docstring.
-# The matrix (datasets, methods per task, runs root) lives in benchmarks/stages/matrix.yaml.
+# The matrix (datasets, methods per task) lives in benchmarks/stages/matrix.yaml. Folders follow
+# benchmarks/layout.py: runs in ${paths.runs}/<profile>/<dataset>-<size>/<task>/<method>/ (where a
+# standalone benchmarks.train of the same config writes too), tables and plots in ${paths.results}
+# (results/ for the quick profile, results/<profile>/ for the others).
+# Train outputs are `persist: true`: DVC does not delete them before a rerun; the launcher keeps a
+# killed run's folder (same inputs → it resumes from checkpoints/last.pt) and clears any other.
 # Commands run `sh benchmarks/stages/python` (the active venv, else .venv/, else `python`), so
 # `.venv/bin/dvc repro` works without activating the venv.
 vars:
@@ -71,6 +76,7 @@ stages:
       cmd: sh benchmarks/stages/python -m benchmarks.stages.launch count_params dataset=${item}
       deps:
         - benchmarks/stages/launch.py
+        - benchmarks/layout.py
         - benchmarks/params.py
         - methods
         - data_pipelines/prepared.py
@@ -83,7 +89,7 @@ stages:
       params:
         - params.yaml:
       outs:
-        - ${matrix.runs}/params/${item}
+        - ${paths.runs}/${profile_name}/${item}-${dataset.size}/params
 
   # Task 1, reconstruction (paper Table I): only this task's valid dataset × method pairs.
   train_reconstruction:
@@ -93,6 +99,8 @@ stages:
     cmd: sh benchmarks/stages/python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=reconstruction
     deps:
       - benchmarks/stages/launch.py
+      - benchmarks/layout.py
+      - benchmarks/__init__.py
       - benchmarks/train.py
       - benchmarks/evaluate.py
       - benchmarks/metrics.py
@@ -118,9 +126,10 @@ stages:
     params:
       - params.yaml:      # all of it: the launcher forwards any changed key to the run
     outs:
-      - ${matrix.runs}/reconstruction/${item.dataset}/${item.method}
+      - ${paths.runs}/${profile_name}/${item.dataset}-${dataset.size}/reconstruction/${item.method}:
+          persist: true   # resume after a crash: the launcher decides what to keep
     metrics:
-      - results/runs/reconstruction/${item.dataset}/${item.method}/metrics.json:
+      - ${paths.results}/runs/reconstruction/${item.dataset}/${item.method}/metrics.json:
           cache: false
 
   # Task 2, super-resolution (paper Figs.: SIS vs BCI, ablation): only this task's valid dataset × method pairs.
@@ -131,6 +140,8 @@ stages:
     cmd: sh benchmarks/stages/python -m benchmarks.stages.launch train dataset=${item.dataset} method=${item.method} task=super_resolution
     deps:
       - benchmarks/stages/launch.py
+      - benchmarks/layout.py
+      - benchmarks/__init__.py
       - benchmarks/train.py
       - benchmarks/evaluate.py
       - benchmarks/metrics.py
@@ -156,70 +167,72 @@ stages:
     params:
       - params.yaml:      # all of it: the launcher forwards any changed key to the run
     outs:
-      - ${matrix.runs}/super_resolution/${item.dataset}/${item.method}
+      - ${paths.runs}/${profile_name}/${item.dataset}-${dataset.size}/super_resolution/${item.method}:
+          persist: true   # resume after a crash: the launcher decides what to keep
     metrics:
-      - results/runs/super_resolution/${item.dataset}/${item.method}/metrics.json:
+      - ${paths.results}/runs/super_resolution/${item.dataset}/${item.method}/metrics.json:
           cache: false
 
   report:
     cmd: >-
-      sh benchmarks/stages/python -m benchmarks.report --runs ${matrix.runs} --out results
-      --data ${paths.data} --size ${dataset.size}
+      sh benchmarks/stages/python -m benchmarks.report --runs ${paths.runs}/${profile_name}
+      --out ${paths.results} --data ${paths.data} --size ${dataset.size}
     deps:
       - benchmarks/report.py
       - benchmarks/tables.py
       - benchmarks/plots.py
       - benchmarks/paper.py
-      - benchmarks/stages/matrix.yaml
-      - ${matrix.runs}/reconstruction
-      - ${matrix.runs}/super_resolution
-      - ${matrix.runs}/params
+      - benchmarks/layout.py
+      - ${paths.runs}/${profile_name}
       - ${paths.data}/sphere
       - ${paths.data}/prepared
     params:
       - paths.data
+      - paths.runs
+      - paths.results
+      - profile_name
       - dataset.size
     outs:
-      - results/tables/table1.csv:
+      - ${paths.results}/tables/table1.csv:
           cache: false
-      - results/tables/table1.md:
+      - ${paths.results}/tables/table1.md:
           cache: false
-      - results/tables/table1.tex:
+      - ${paths.results}/tables/table1.tex:
           cache: false
-      - results/tables/super_resolution.csv:
+      - ${paths.results}/tables/super_resolution.csv:
           cache: false
-      - results/tables/super_resolution.md:
+      - ${paths.results}/tables/super_resolution.md:
           cache: false
-      - results/tables/super_resolution.tex:
+      - ${paths.results}/tables/super_resolution.tex:
           cache: false
-      - results/tables/parameterization_quality.csv:
+      - ${paths.results}/tables/parameterization_quality.csv:
           cache: false
-      - results/tables/parameterization_quality.md:
+      - ${paths.results}/tables/parameterization_quality.md:
           cache: false
-      - results/tables/per_part.csv:
+      - ${paths.results}/tables/per_part.csv:
           cache: false
-      - results/tables/per_part.md:
+      - ${paths.results}/tables/per_part.md:
           cache: false
-      - results/tables/params.csv:
+      - ${paths.results}/tables/params.csv:
           cache: false
-      - results/tables/params.md:
+      - ${paths.results}/tables/params.md:
           cache: false
-      - results/plots/super_resolution.pdf:
+      - ${paths.results}/plots/super_resolution.pdf:
           cache: false
-      - results/plots/ablation.pdf:
+      - ${paths.results}/plots/ablation.pdf:
           cache: false
-      - results/plots/qualitative.pdf:
+      - ${paths.results}/plots/qualitative.pdf:
           cache: false
-      - results/plots/spherical.pdf:
+      - ${paths.results}/plots/spherical.pdf:
           cache: false
-      - results/README.md:
+      - ${paths.results}/README.md:
           cache: false
     plots:   # images: `dvc plots show` only embeds them; the figures are made by matplotlib
-      - results/plots/super_resolution.png:
+      - ${paths.results}/plots/super_resolution.png:
           cache: false
-      - results/plots/ablation.png:
+      - ${paths.results}/plots/ablation.png:
           cache: false
-      - results/plots/qualitative.png:
+      - ${paths.results}/plots/qualitative.png:
           cache: false
-      - results/plots/spherical.png:
+      - ${paths.results}/plots/spherical.png:
           cache: false

@@ -4,6 +4,8 @@ out_dir: null
 profile_name: quick
 paths:
   data: data
+  runs: runs
+  results: results
   prepared: data/prepared/synth_face-small
   sphere: data/sphere/synth_face-small
   hierarchy: data/hierarchy/synth_face-small

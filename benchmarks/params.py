@@ -11,7 +11,9 @@ The template, its parts and hierarchy level sizes come from the prepared data wh
 (cfg.paths.prepared / sphere / hierarchy); otherwise — counts depend only on sizes — from the
 template (procedural datasets: the generator's) split into parts with ``data_pipelines.topology``
 and ``data_pipelines.hierarchy.level_sizes``, with placeholder neighbourhoods (count-only context).
-Output: ``<out_dir or runs/params/<dataset>-<size>>/params.json``.
+Output: ``<out_dir>/params.json``, by default ``<paths.runs>/<profile>/<dataset>-<size>/params/`` (the
+layout of ``benchmarks/layout.py``, where the report looks); Hydra's run dir is that folder too (not
+``conf/``'s ``hydra.run.dir``, a training run's folder, whose recorded config must stay the run's).
 """
 from __future__ import annotations
 
@@ -22,6 +24,7 @@ import hydra
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from benchmarks.layout import cfg_params_dir
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import save_json
 from methods import build_method
@@ -131,7 +134,7 @@ def table(rows: list[dict]) -> str:
 def run(cfg: DictConfig) -> Path:
     ctx = build_context(cfg)
     rows = count_methods(cfg, ctx)
-    out_dir = Path(str(cfg.out_dir)) if cfg.get("out_dir") else Path("runs") / "params" / f"{cfg.dataset.name}-{cfg.dataset.size}"
+    out_dir = Path(str(cfg.out_dir)) if cfg.get("out_dir") else cfg_params_dir(cfg)
     path = out_dir / "params.json"
     save_json(path, rows)
     src = "count-only context" if getattr(ctx, "counting_only", False) else "prepared data"
@@ -141,10 +144,28 @@ def run(cfg: DictConfig) -> Path:
     return path
 
 
+#: Hydra's run dir for this app unless the user names one: the params folder, never a training run's.
+PARAMS_RUN_DIR = "hydra.run.dir=${paths.runs}/${profile_name}/${dataset.name}-${dataset.size}/params"
+
+
+def with_params_run_dir(argv: list[str]) -> list[str]:
+    """``argv`` plus ``PARAMS_RUN_DIR`` unless it sets ``hydra.run.dir`` itself."""
+    if any(a.lstrip("+~").startswith("hydra.run.dir=") for a in argv):
+        return list(argv)
+    # beside the other overrides (argparse reads Hydra's positional overrides as one run of args)
+    at = next((i for i, a in enumerate(argv) if "=" in a and not a.startswith("-")), len(argv))
+    return list(argv[:at]) + [PARAMS_RUN_DIR] + list(argv[at:])
+
+
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 @report_user_errors
-def main(cfg: DictConfig) -> None:
+def _hydra_main(cfg: DictConfig) -> None:
     print(run(cfg))
+
+
+def main() -> None:
+    sys.argv = [sys.argv[0]] + with_params_run_dir(sys.argv[1:])
+    _hydra_main()
 
 
 if __name__ == "__main__":

@@ -4,10 +4,16 @@
     python -m benchmarks.report --no-runs --sweeps multirun --out results     # Hydra sweeps only
     python -m benchmarks.report --no-runs --dvc-sweep lr --out results        # DVC queued sweep "lr"
 
-Runs live at ``<runs>/<task>/<dataset>/<method>/`` (``metrics.json``, optional
-``qualitative.npz``); the expected set is ``benchmarks/stages/matrix.yaml``. By default a missing
-run is an error that names every missing run folder (what the DVC pipeline wants);
-``--allow-missing`` writes partial tables whose missing rows say ``missing``.
+Runs are found by what they are, not by a list: ``discover_runs`` reads every ``metrics.json``
+under ``--runs`` (its dataset, size, profile, task, method and seed labels; ``run.json`` where a
+label is absent), so any method trained into the runs root — the user's own included — appears in
+the tables. The layout (``benchmarks/layout.py``) is
+``<runs>/<profile>/<dataset>-<size>/<task>/<method>/seed<k>/``; ``--runs runs`` (the standalone
+default) and ``--runs runs/<profile>`` both work. One report covers one profile: a root holding
+several is an error naming them (choose one with ``--profile``). Two runs of the same task, dataset
+and method (other seeds or configs) are an error naming both. The tables span every discovered
+dataset × method of a task; a missing combination is an error naming the folder it is expected in
+(``--allow-missing``: partial tables whose missing rows say ``missing``).
 """
 from __future__ import annotations
 
@@ -15,7 +21,8 @@ import argparse
 import json
 import math
 from pathlib import Path
-from typing import Any, Sequence
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 import yaml
@@ -26,6 +33,15 @@ from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import atomic_path
 
 MATRIX_FILE = Path(__file__).resolve().parent / "stages" / "matrix.yaml"
+#: Row order of the tables (presentation only; runs of other datasets / methods follow, sorted).
+DATASET_ORDER = ("synth_face", "synth_body", "coma", "dfaust", "npy")
+METHOD_ORDER = {
+    "reconstruction": ("lsa_small", "feastnet", "tdeform", "sis"),
+    "super_resolution": ("sis_local", "sis_wo_fusion", "bci"),
+}
+#: Overrides that only say where / how a run executes, not what it is (not part of its variant).
+_NOT_VARIANT = ("dataset", "method", "task", "profile", "seed", "seeds", "out_dir", "paths", "hydra",
+                "train.device", "train.progress", "train.threads", "train.stop_after_epoch")
 RECONSTRUCTION, SUPER_RESOLUTION = "reconstruction", "super_resolution"
 REQUIRED = {
     RECONSTRUCTION: ("l2_mm_mean", "l2_mm_per_mesh", "decoder_params", "continuous", "test_set_inference_s"),
@@ -35,12 +51,9 @@ QUALITATIVE_METHODS = ("sis_local", "bci")
 
 
 def load_matrix(path: Path = MATRIX_FILE) -> dict[str, Any]:
-    """The experiment matrix (datasets, methods per task) shared with dvc.yaml."""
+    """The DVC pipeline's experiment matrix (datasets, methods per task); the report does not use it."""
     return yaml.safe_load(Path(path).read_text())["matrix"]
 
-
-def run_dir(runs_root: Path, task: str, dataset: str, method: str) -> Path:
-    return Path(runs_root) / task / dataset / method
 
 
 def load_metrics(path: Path, task: str) -> dict:
@@ -64,29 +77,186 @@ def load_metrics(path: Path, task: str) -> dict:
     return metrics
 
 
-def collect_runs(runs_root: Path, task: str, datasets: Sequence[str], methods: Sequence[str],
-                 strict: bool = True) -> list[Run]:
-    """Runs of ``task`` for every dataset × method; missing ones raise (strict) or are marked."""
+@dataclass(frozen=True)
+class RunRecord:
+    """One run found under a runs root: what it is (from its metrics.json / run.json) and where."""
+
+    dataset: str
+    size: str
+    profile: str
+    task: str
+    method: str
+    seed: int | None           # None for a multi-seed run
+    seeds: tuple[int, ...]     # the seeds of a multi-seed run, () for one seed
+    variant: str               # its overrides beyond dataset/method/task/profile/seed ('' = none)
+    path: Path
+    metrics: dict = field(repr=False, compare=False, default_factory=dict)
+
+    @property
+    def key(self) -> tuple[str, str, str]:
+        return self.task, self.dataset, self.method
+
+
+def _read_json(path: Path):
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path}: not valid JSON ({exc})") from None
+
+
+def _variant(run: Path) -> str:
+    """The run's own overrides (``.hydra/overrides.yaml``) that change what it computes."""
+    path = Path(run) / ".hydra" / "overrides.yaml"
+    if not path.is_file():
+        return ""
+    try:
+        overrides = yaml.safe_load(path.read_text()) or []
+    except yaml.YAMLError:
+        return ""
+    keep = []
+    for o in map(str, overrides):
+        key = o.split("=", 1)[0].lstrip("+~")
+        if not any(key == k or key.startswith(k + ".") for k in _NOT_VARIANT):
+            keep.append(o)
+    return ",".join(sorted(keep))
+
+
+def _labels(path: Path, metrics: Mapping[str, Any]) -> dict[str, Any]:
+    """dataset, size, profile, task, method, seed, seeds of a run: metrics.json, else its run.json."""
+    cfg = {}
+    run_json = path.parent / "run.json"
+    if run_json.is_file():
+        cfg = (_read_json(run_json) or {}).get("config") or {}
+    sub = lambda *keys: _get(cfg, keys)  # noqa: E731
+    out = {
+        "dataset": metrics.get("dataset") or sub("dataset", "name"),
+        "size": metrics.get("size") or sub("dataset", "size"),
+        "profile": tables.profile_name(metrics) or sub("profile_name"),
+        "task": metrics.get("task") or sub("task", "name"),
+        "method": metrics.get("method") or sub("method", "name"),
+    }
+    absent = [k for k, v in out.items() if v in (None, "")]
+    if absent:
+        raise UserError(f"{path}: missing field(s) {', '.join(absent)} (and no run.json saying them): "
+                        "cannot tell which run this is")
+    out = {k: str(v) for k, v in out.items()}
+    seeds = metrics.get("seeds") or ()
+    out["seeds"] = tuple(int(x) for x in seeds)
+    seed = metrics.get("seed", sub("seed"))
+    out["seed"] = None if out["seeds"] or seed is None else int(seed)
+    return out
+
+
+def _get(d: Mapping, keys: Sequence[str]):
+    for k in keys:
+        if not isinstance(d, Mapping) or k not in d:
+            return None
+        d = d[k]
+    return d
+
+
+def discover_runs(root: Path) -> list[RunRecord]:
+    """Every run under ``root``: each folder with a ``metrics.json``, except the seed folders a
+    multi-seed run aggregates (``<run>/seed<k>/`` with k in its ``seeds``) and Hydra sweep jobs
+    (folders under a ``multirun.yaml``: ``--sweeps`` reports those). Sorted by path."""
+    root = Path(root)
+    if not root.is_dir():
+        raise UserError(f"{root}: runs folder not found")
+    paths = sorted(p for p in root.rglob("metrics.json")
+                   if ".hydra" not in p.parts and not any((q / "multirun.yaml").is_file() for q in p.parents
+                                                          if q == root or root in q.parents))
+    found = []
+    for path in paths:
+        metrics = _read_json(path)
+        if not isinstance(metrics, dict):
+            raise UserError(f"{path}: expected a JSON object")
+        found.append(RunRecord(**_labels(path, metrics), variant=_variant(path.parent), path=path.parent,
+                               metrics=metrics))
+    aggregated = {(r.path / f"seed{s}") for r in found for s in r.seeds}
+    return [r for r in found if r.path not in aggregated]
+
+
+def select_runs(records: Sequence[RunRecord], root: Path, profile: str | None = None) -> list[RunRecord]:
+    """The runs one report covers: one profile (``profile``, else the only one there is), one run
+    per (task, dataset, method); anything else is one clear error."""
+    if not records:
+        raise UserError(f"{root}: no runs found (no metrics.json under it; runs are written to "
+                        "<runs>/<profile>/<dataset>-<size>/<task>/<method>/seed<k>/)")
+    by_profile: dict[str, list[RunRecord]] = {}
+    for r in records:
+        by_profile.setdefault(r.profile, []).append(r)
+    if profile is not None:
+        if profile not in by_profile:
+            raise UserError(f"{root}: no runs of profile {profile!r} (profiles there: {', '.join(sorted(by_profile))})")
+        records = by_profile[profile]
+    elif len(by_profile) > 1:
+        listed = "; ".join(f"{p}: {len(rs)} run(s), e.g. {rs[0].path}" for p, rs in sorted(by_profile.items()))
+        raise UserError(f"{root}: holds runs of {len(by_profile)} profiles ({listed}); a report covers one: "
+                        f"pass --profile <name> or --runs {Path(root) / '<profile>'}")
+    by_key: dict[tuple, list[RunRecord]] = {}
+    for r in records:
+        by_key.setdefault(r.key, []).append(r)
+    dupes = {k: rs for k, rs in by_key.items() if len(rs) > 1}
+    if dupes:
+        def what(r: RunRecord) -> str:
+            parts = [f"size {r.size}", f"seeds {list(r.seeds)}" if r.seeds else f"seed {r.seed}"]
+            if r.variant:
+                parts.append(r.variant)
+            return f"{r.path} ({', '.join(parts)})"
+        listed = "; ".join(f"{'/'.join(k)}: " + ", ".join(what(r) for r in rs) for k, rs in sorted(dupes.items()))
+        raise UserError(f"{root}: several runs of the same task/dataset/method ({listed}); a table row is one "
+                        "run: keep one, report the others from another --runs root, or aggregate seeds with "
+                        "seeds=[...] (finished seed folders are reused)")
+    unknown = sorted({r.task for r in records} - set(REQUIRED))
+    if unknown:
+        print(f"warning: runs of task(s) {', '.join(unknown)} are not in any table")
+    return [r for r in records if r.task in REQUIRED]
+
+
+def _ordered(names, order: Sequence[str]) -> list[str]:
+    names = set(names)
+    return [n for n in order if n in names] + sorted(names - set(order))
+
+
+def collect_runs(records: Sequence[RunRecord], task: str, datasets: Sequence[str], strict: bool = True) -> list[Run]:
+    """The ``task`` table's runs: every dataset × method seen for the task; absent ones raise
+    (strict) or are marked missing."""
+    mine = {(r.dataset, r.method): r for r in records if r.task == task}
+    methods = _ordered({m for _, m in mine}, METHOD_ORDER.get(task, ()))
     runs, missing = [], []
     for ds in datasets:
         for method in methods:
-            d = run_dir(runs_root, task, ds, method)
-            path = d / "metrics.json"
-            if path.is_file():
-                timing = None
-                if (d / "timing.json").is_file():
-                    try:
-                        timing = json.loads((d / "timing.json").read_text())
-                    except json.JSONDecodeError:
-                        print(f"warning: {d / 'timing.json'}: not valid JSON; device column left empty")
-                runs.append(Run(task, ds, method, str(d), load_metrics(path, task), timing))
-            else:
-                missing.append(str(d))
-                runs.append(Run(task, ds, method, str(d), None))
+            r = mine.get((ds, method))
+            if r is None:
+                where = _expected_dir(records, ds, task, method)
+                missing.append(str(where))
+                runs.append(Run(task, ds, method, str(where), None))
+                continue
+            timing = None
+            if (r.path / "timing.json").is_file():
+                try:
+                    timing = json.loads((r.path / "timing.json").read_text())
+                except json.JSONDecodeError:
+                    print(f"warning: {r.path / 'timing.json'}: not valid JSON; device column left empty")
+            runs.append(Run(task, ds, method, str(r.path), load_metrics(r.path / "metrics.json", task), timing))
     if missing and strict:
-        raise UserError(f"{len(missing)} {task} run folder(s) have no metrics.json: {', '.join(missing)} "
-                        "(run `dvc repro`, or pass --allow-missing for a partial report)")
+        raise UserError(f"{len(missing)} {task} run(s) missing: no metrics.json in {', '.join(missing)} "
+                        "(train them, run `dvc repro`, or pass --allow-missing for a partial report)")
     return runs
+
+
+def _group_dir(records: Sequence[RunRecord], dataset: str) -> Path | None:
+    """``<runs>/<profile>/<dataset>-<size>`` of a dataset's runs, where they follow the layout."""
+    for r in records:
+        for d in r.path.parents:
+            if r.dataset == dataset and d.name == f"{r.dataset}-{r.size}":
+                return d
+    return None
+
+
+def _expected_dir(records: Sequence[RunRecord], dataset: str, task: str, method: str) -> Path:
+    g = _group_dir(records, dataset)
+    return g / task / method if g is not None else Path(task) / dataset / method
 
 
 def load_qualitative(path: Path) -> dict | None:
@@ -240,16 +410,34 @@ def report_dvc_sweep(name: str, out_root: Path, repo: Path = Path(".")) -> list[
 
 
 def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
-           strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None) -> list[Path]:
-    """Write every results/ file from the runs under ``runs_root``; returns the paths written."""
+           strict: bool = True, sweeps_root: Path | None = None, profile: str | None = None) -> list[Path]:
+    """Write every results/ file from the runs found under ``runs_root`` (``discover_runs``; one
+    profile: ``profile`` or the only one there); returns the paths written. Every check that can
+    fail runs before the first file is written."""
     runs_root, out_root = Path(runs_root), Path(out_root)
-    matrix = matrix or load_matrix()
-    datasets = list(matrix["datasets"])
+    records = select_runs(discover_runs(runs_root), runs_root, profile)
+    datasets = _ordered({r.dataset for r in records}, DATASET_ORDER)
+    sizes = {ds: sorted({r.size for r in records if r.dataset == ds}) for ds in datasets}
     tab, fig = out_root / "tables", out_root / "plots"
     written: list[Path] = []
 
-    recon = collect_runs(runs_root, RECONSTRUCTION, datasets, matrix["reconstruction_methods"], strict)
-    sr = collect_runs(runs_root, SUPER_RESOLUTION, datasets, matrix["super_resolution_methods"], strict)
+    recon = collect_runs(records, RECONSTRUCTION, datasets, strict)
+    sr = collect_runs(records, SUPER_RESOLUTION, datasets, strict)
+    counts, missing_p = {}, []
+    for ds in datasets:
+        g = _group_dir(records, ds)
+        path = (g if g is not None else runs_root / f"{ds}-{sizes[ds][0]}") / "params" / "params.json"
+        if path.is_file():
+            data = _read_json(path)
+            if not isinstance(data, list):
+                raise UserError(f"{path}: expected a JSON list of per-method counts")
+            counts[ds] = data
+        else:
+            missing_p.append(str(path))
+    if missing_p and strict:
+        raise UserError(f"parameter counts missing: {', '.join(missing_p)} (run `dvc repro count_params` or "
+                        "`python -m benchmarks.params dataset=<d> profile=<p>`, or pass --allow-missing)")
+
     written += tables.write_table1(tables.table1_frame(recon), tab)
     sr_df = tables.super_resolution_frame(sr)
     written += tables.write_super_resolution(sr_df, tab)
@@ -259,29 +447,21 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
                                         "Ablation: SIS with vs without feature fusion")
     written += tables.write_per_part(tables.per_part_frame([*recon, *sr]), tab)
 
-    counts, missing_p = {}, []
-    for ds in datasets:
-        path = Path(runs_root) / "params" / ds / "params.json"
-        if path.is_file():
-            data = json.loads(path.read_text())
-            if not isinstance(data, list):
-                raise UserError(f"{path}: expected a JSON list of per-method counts")
-            counts[ds] = data
-        else:
-            missing_p.append(str(path))
-    if missing_p and strict:
-        raise UserError(f"parameter counts missing: {', '.join(missing_p)} (run `dvc repro count_params`, "
-                        "or pass --allow-missing)")
     if counts:
         profiles = {tables.profile_name(r.metrics) for r in recon if r.metrics} - {""}
         written += tables.write_params_table(tables.params_frame(counts), tab,
                                              profiles.pop() if len(profiles) == 1 else "")
 
     entries, missing_q = {}, []
+    by_key = {r.key: r for r in records}
     for ds in datasets:
         entries[ds] = {}
         for m in QUALITATIVE_METHODS:
-            q = run_dir(runs_root, SUPER_RESOLUTION, ds, m) / "qualitative.npz"
+            r = by_key.get((SUPER_RESOLUTION, ds, m))
+            folder = r.path if r is not None else _expected_dir(records, ds, SUPER_RESOLUTION, m)
+            if r is not None and r.seeds:      # a multi-seed run: its first seed's prediction
+                folder = r.path / f"seed{r.seeds[0]}"
+            q = folder / "qualitative.npz"
             entries[ds][m] = load_qualitative(q)
             if entries[ds][m] is None:
                 missing_q.append(str(q))
@@ -289,12 +469,13 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
         print(f"warning: qualitative figure incomplete, missing {', '.join(missing_q)}")
     written += plots.plot_qualitative(entries, QUALITATIVE_METHODS, fig / "qualitative", missing_q)
 
-    if data_root is not None and size is not None:
+    if data_root is not None:
         items, quality = [], {}
         for ds in datasets:
+            ds_size = size or sizes[ds][0]
             try:
-                item = spherical_item(ds, data_root, size)
-                qpath = Path(data_root) / "sphere" / f"{ds}-{size}" / "quality.json"
+                item = spherical_item(ds, data_root, ds_size)
+                qpath = Path(data_root) / "sphere" / f"{ds}-{ds_size}" / "quality.json"
                 if not qpath.is_file():
                     raise UserError(f"{qpath}: not found (needed for the parameterisation quality table)")
                 quality[ds] = json.loads(qpath.read_text())
@@ -308,7 +489,7 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
             written += tables.write_quality(tables.quality_frame(quality), tab)
     if sweeps_root is not None:
         written += report_sweeps(sweeps_root, out_root)
-    written.append(write_readme(out_root, data_root is not None and size is not None))
+    written.append(write_readme(out_root, data_root is not None))
     return written
 
 
@@ -324,10 +505,10 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 
 | file | what it shows | made by |
 |---|---|---|
-| `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/reconstruction/<dataset>/<method>/metrics.json` |
-| `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/super_resolution/<dataset>/<method>/metrics.json` |
+| `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/<profile>/<dataset>-<size>/reconstruction/<method>/seed<k>/metrics.json` (every run found there) |
+| `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/<profile>/<dataset>-<size>/super_resolution/<method>/seed<k>/metrics.json` |
 | `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from | `report` stage, from each run's `l2_mm_by_part` |
-| `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/params/<dataset>/params.json` (`count_params` stage: `python -m benchmarks.params`) |
+| `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/<profile>/<dataset>-<size>/params/params.json` (`count_params` stage: `python -m benchmarks.params`) |
 | `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
 | `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset | `report` stage |
 | `plots/ablation.{png,pdf}` | L2 vs input points, SIS with vs without feature fusion | `report` stage |
@@ -336,6 +517,9 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
 | `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
+
+This folder is the quick profile's (the committed default); the pipeline on another profile writes
+the same files under `results/<profile>/` (`paths.results`), so they never overwrite these.
 
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
 Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded, human views.
@@ -351,10 +535,12 @@ def write_readme(out_root: Path, with_data: bool) -> Path:
 
 def main(argv: Sequence[str] | None = None) -> list[Path]:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.report", description=__doc__.splitlines()[0])
-    ap.add_argument("--runs", type=Path, default=Path("runs"), help="runs root: <runs>/<task>/<dataset>/<method>/")
+    ap.add_argument("--runs", type=Path, default=Path("runs"),
+                    help="runs root (searched for metrics.json): runs/ or runs/<profile>/ (benchmarks/layout.py)")
+    ap.add_argument("--profile", default=None, help="report this profile's runs (needed when --runs holds several)")
     ap.add_argument("--out", type=Path, default=Path("results"), help="output root (tables/, plots/, README.md)")
     ap.add_argument("--data", type=Path, default=None, help="data root (sphere/, prepared/) for the spherical figure and quality table")
-    ap.add_argument("--size", default=None, help="dataset size of the prepared data (tiny|small|full)")
+    ap.add_argument("--size", default=None, help="dataset size of the prepared data (tiny|small|full; default: the runs')")
     ap.add_argument("--sweeps", type=Path, default=None, help="also aggregate every sweep folder under this root")
     ap.add_argument("--dvc-sweep", metavar="NAME", default=None,
                     help="also aggregate the DVC experiments NAME, NAME-1, NAME-2, … (a queued sweep)")
@@ -366,10 +552,10 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
             ap.error("--no-runs needs --sweeps or --dvc-sweep")
         written = report_sweeps(args.sweeps, args.out) if args.sweeps is not None else []
     else:
-        if (args.data is None) != (args.size is None):
-            ap.error("--data and --size go together")
+        if args.size is not None and args.data is None:
+            ap.error("--size needs --data")
         written = report(args.runs, args.out, data_root=args.data, size=args.size,
-                         strict=not args.allow_missing, sweeps_root=args.sweeps)
+                         strict=not args.allow_missing, sweeps_root=args.sweeps, profile=args.profile)
     if args.dvc_sweep is not None:
         written += report_dvc_sweep(args.dvc_sweep, args.out)
     for p in written:

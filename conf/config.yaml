@@ -18,6 +18,10 @@ profile_name: custom
 
 paths:
   data: data
+  # Run folders (benchmarks/layout.py): <runs>/<profile>/<dataset>-<size>/<task>/<method>/seed<k>/
+  runs: runs
+  # The report's tables and plots; the quick profile (committed) writes results/ itself.
+  results: results/${profile_name}
   prepared: ${paths.data}/prepared/${dataset.name}-${dataset.size}
   sphere: ${paths.data}/sphere/${dataset.name}-${dataset.size}
   hierarchy: ${paths.data}/hierarchy/${dataset.name}-${dataset.size}
@@ -59,7 +63,8 @@ eval:
 
 hydra:
   run:
-    dir: runs/${profile_name}/${dataset.name}-${dataset.size}/${task.name}/${hydra:runtime.choices.method}/seed${seed}
+    # benchmarks/layout.py: seed<k>/ for one seed; a multi-seed run (seeds=[…]) is the method folder itself
+    dir: ${paths.runs}/${profile_name}/${dataset.name}-${dataset.size}/${task.name}/${hydra:runtime.choices.method}/${seed_folder:${seed},${seeds}}
   sweep:
     dir: runs/sweeps/${hydra.job.config_name}
     subdir: ${hydra.job.num}

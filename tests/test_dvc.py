@@ -25,6 +25,16 @@ VALID = {
 }
 
 
+def _no_venv_env(env=None) -> dict:
+    """``env`` without the venv: its bin/ off PATH, no VIRTUAL_ENV (as a shell that never activated it)."""
+    env = dict(env if env is not None else os.environ)
+    env.pop("VIRTUAL_ENV", None)
+    venv_bins = {str(Path(sys.executable).parent), str(Path(sys.prefix) / "bin"), str(REPO / ".venv" / "bin")}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if p and p not in venv_bins and not (Path(p) / "dvc").exists())
+    return env
+
+
 def _dvc(*args, cwd=REPO, env=None, check=True):
     res = subprocess.run(DVC + list(args), cwd=cwd, env=env, capture_output=True, text=True)
     if check and res.returncode != 0:
@@ -71,18 +81,30 @@ def test_stage_structure():
         assert path.endswith("metrics.json") and opts["cache"] is False
         assert st["params"] == [{"params.yaml": None}], "train stages track all of params.yaml"
         assert f"conf/task/{task}.yaml" in st["deps"]
+        (out,) = st["outs"]
+        (path, opts), = out.items()
+        # the layout of benchmarks/layout.py, kept across reruns so that a killed run resumes
+        assert path == f"${{paths.runs}}/${{profile_name}}/${{item.dataset}}-${{dataset.size}}/{task}/${{item.method}}"
+        assert opts["persist"] is True
     rep = stages["report"]
     outs = {k: v for o in rep["outs"] for k, v in o.items()}
     plots = {k: v for o in rep["plots"] for k, v in o.items()}
     for path, opts in {**outs, **plots}.items():
-        assert path.startswith("results/") and opts["cache"] is False, path
+        assert path.startswith("${paths.results}/") and opts["cache"] is False, path
+    R = "${paths.results}"
     for stem in ("table1", "super_resolution"):
         for ext in ("csv", "md", "tex"):
-            assert f"results/tables/{stem}.{ext}" in outs
-    assert {"results/tables/params.csv", "results/tables/params.md"} <= set(outs)
+            assert f"{R}/tables/{stem}.{ext}" in outs
+    assert {f"{R}/tables/params.csv", f"{R}/tables/params.md"} <= set(outs)
     for fig in ("super_resolution", "ablation", "qualitative", "spherical"):
-        assert f"results/plots/{fig}.png" in plots and f"results/plots/{fig}.pdf" in outs
-    assert "results/README.md" in outs
+        assert f"{R}/plots/{fig}.png" in plots and f"{R}/plots/{fig}.pdf" in outs
+    assert f"{R}/README.md" in outs
+
+
+@pytest.mark.parametrize("profile,results", [("quick", "results"), ("test", "results/test"), ("paper", "results/paper")])
+def test_results_are_scoped_by_profile(profile, results):
+    """Only the quick profile (committed) writes results/; the others their own results/<profile>/."""
+    assert launch.composed_params([f"profile={profile}"])["paths"]["results"] == results
 
 
 def test_dvc_config_hydra():
@@ -132,7 +154,7 @@ def test_launcher_forwards_changed_leaves(tmp_path):
     cmd, cfg = launch.build_command("train", {"dataset": "synth_body", "method": "sis", "task": "reconstruction"}, params)
     assert cmd[2:7] == ["benchmarks.train", "dataset=synth_body", "method=sis", "task=reconstruction", "profile=test"]
     assert {"train.epochs=3", "method.fourier_scale=2pi", "dataset.size=full"} <= set(cmd)
-    assert cmd[-1] == "hydra.run.dir=" + str(Path(MATRIX["runs"]) / "reconstruction/synth_body/sis")
+    assert cmd[-1] == "hydra.run.dir=" + str(Path("runs/test/synth_body-full/reconstruction/sis/seed2"))
     assert cfg.train.epochs == 3 and cfg.dataset.name == "synth_body" and cfg.dataset.size == "full"
     cmd, _ = launch.build_command("train", {"dataset": "synth_face", "method": "bci", "task": "super_resolution"}, params)
     assert not any(c.startswith("method.fourier_scale") for c in cmd), "BCI has no fourier_scale"
@@ -227,7 +249,8 @@ from hydra.core.hydra_config import HydraConfig
 def main(cfg):
     out = Path(HydraConfig.get().runtime.output_dir)
     per_mesh = [0.5, 0.7, 0.6]
-    m = {"l2_mm_mean": 0.6 + cfg.train.lr, "l2_mm_median": 0.6, "l2_mm_std": 0.08, "l2_mm_per_mesh": per_mesh,
+    m = {"dataset": cfg.dataset.name, "size": cfg.dataset.size, "method": HydraConfig.get().runtime.choices.method,
+         "task": cfg.task.name, "seed": cfg.seed, "l2_mm_mean": 0.6 + cfg.train.lr, "l2_mm_median": 0.6, "l2_mm_std": 0.08, "l2_mm_per_mesh": per_mesh,
          "decoder_params": 1000, "total_params": 2000, "continuous": True, "test_set_inference_s": 0.1,
          "profile": cfg.profile_name, "data": "procedural", "epochs": cfg.train.epochs}
     if cfg.task.name == "super_resolution":
@@ -248,7 +271,8 @@ def fake_pipeline(tmp_path_factory):
     root = tmp_path_factory.mktemp("pipeline")
     for rel in ("dvc.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
                 "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
-                "benchmarks/paper.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py", "benchmarks/stages/python",
+                "benchmarks/paper.py", "benchmarks/layout.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py",
+                "benchmarks/stages/python", "benchmarks/stages/dvc", "benchmarks/stages/queue.py",
                 "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py"):
         src, dst = REPO / rel, root / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
@@ -273,6 +297,8 @@ def fake_pipeline(tmp_path_factory):
             else:
                 (root / dep).mkdir(parents=True)
                 (root / dep / "__init__.py").write_text("")
+    (root / ".venv").symlink_to(Path(sys.prefix))   # a fresh clone after `make install`
+    (root / ".gitignore").write_text(".venv\n/runs/\n/data/\n")
     env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}",
            "DVC_NO_ANALYTICS": "1", "PYTHONDONTWRITEBYTECODE": "1"}
     git = ["git", "-c", "user.email=test@example.invalid", "-c", "user.name=test"]
@@ -331,14 +357,19 @@ def test_queued_dvc_sweep_is_aggregated(fake_pipeline, tmp_path):
     root, env, _ = fake_pipeline
     _dvc("exp", "run", "--queue", "-n", "lrq", "-S", "train.lr=0.01,0.0001",
          "train_reconstruction@synth_face-sis", cwd=root, env=env)
-    _dvc("queue", "start", "-j", "1", cwd=root, env=env)
+    # the venv NOT on PATH (nor activated): the wrapper finds it, and the workers find `dvc`
+    bare = {**_no_venv_env(env)}
+    res = subprocess.run(["sh", "benchmarks/stages/dvc", "queue", "start", "-j", "1"], cwd=root, env=bare,
+                         capture_output=True, text=True)
+    assert res.returncode == 0, res.stdout + res.stderr
     deadline = time.monotonic() + 240
     while time.monotonic() < deadline:
-        status = _dvc("queue", "status", cwd=root, env=env).stdout
+        status = _dvc("queue", "status", cwd=root, env=bare).stdout
         if not any(f"lrq-{i}" in line and ("Queued" in line or "Running" in line)
                    for line in status.splitlines() for i in (1, 2)):
             break
         time.sleep(2)
+    assert sum("Success" in line and "lrq-" in line for line in status.splitlines()) == 2, status
     assert "Failed" not in status, status
     out = tmp_path / "results"
     res = subprocess.run([sys.executable, "-m", "benchmarks.report", "--no-runs", "--dvc-sweep", "lrq",

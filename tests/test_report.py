@@ -8,6 +8,7 @@ import numpy as np
 import pandas as pd
 import pytest
 
+from benchmarks import layout
 from benchmarks import report as rep
 from data_pipelines.errors import UserError
 from data_pipelines.mesh_io import save_json, write_ply
@@ -44,8 +45,14 @@ def fake_metrics(task: str, method: str, rng: np.random.Generator, n_test: int =
     return m
 
 
-def make_fake_runs(runs: Path, data: Path | None = None, size: str = "small", skip=(), seed: int = 0) -> None:
-    """Write fake run folders (metrics.json, qualitative.npz) and optionally fake sphere/template data."""
+def fake_run_dir(runs: Path, task: str, dataset: str, method: str, profile: str = "quick", size: str = "small") -> Path:
+    return layout.run_dir(runs, profile, dataset, size, task, method, seed=2)
+
+
+def make_fake_runs(runs: Path, data: Path | None = None, size: str = "small", skip=(), seed: int = 0,
+                   profile: str = "quick") -> None:
+    """Write fake run folders (metrics.json with the labels train writes, qualitative.npz) in the
+    layout of benchmarks/layout.py, and optionally fake sphere/template data."""
     rng = np.random.default_rng(seed)
     V, F = _capsule()
     for task, methods in (("reconstruction", MATRIX["reconstruction_methods"]),
@@ -54,8 +61,10 @@ def make_fake_runs(runs: Path, data: Path | None = None, size: str = "small", sk
             for method in methods:
                 if (task, ds, method) in skip:
                     continue
-                d = rep.run_dir(runs, task, ds, method)
-                save_json(d / "metrics.json", fake_metrics(task, method, rng))
+                d = fake_run_dir(runs, task, ds, method, profile, size)
+                m = fake_metrics(task, method, rng)
+                m.update(dataset=ds, size=size, method=method, task=task, profile=profile, seed=2)
+                save_json(d / "metrics.json", m)
                 if task == "super_resolution":
                     amp = {"sis_local": 0.0005, "sis_wo_fusion": 0.0008, "bci": 0.002}[method]
                     noise = amp * np.sin(V[:, 1:2] * 40 + np.arange(3)) * rng.random((len(V), 1))
@@ -64,7 +73,7 @@ def make_fake_runs(runs: Path, data: Path | None = None, size: str = "small", sk
     for ds in MATRIX["datasets"]:
         if ("params", ds, None) in skip:
             continue
-        save_json(runs / "params" / ds / "params.json", [
+        save_json(layout.params_dir(runs, profile, ds, size) / "params.json", [
             {"method": m, "decoder_params": 47_200 + i, "total_params": 150_000, "target": None if m == "bci" else 47_250,
              "continuous": m != "lsa_small", "count": "decoder", "within_tolerance": None if m == "bci" else True,
              "widths": {"width": 64}}
@@ -125,7 +134,7 @@ def test_missing_runs_error_names_folders(tmp_path):
                                             ("super_resolution", "synth_face", "bci")})
     with pytest.raises(UserError) as err:
         rep.report(tmp_path / "runs", tmp_path / "results")
-    assert str(Path("reconstruction") / "synth_body" / "feastnet") in str(err.value)
+    assert str(layout.method_dir(tmp_path / "runs", "quick", "synth_body", "small", "reconstruction", "feastnet")) in str(err.value)
     assert not (tmp_path / "results" / "tables" / "table1.csv").exists()
 
 
@@ -161,13 +170,13 @@ def test_params_table(full_report):
 
 def test_missing_params_is_an_error(tmp_path):
     make_fake_runs(tmp_path / "runs", skip={("params", "synth_body", None)})
-    with pytest.raises(UserError, match="params/synth_body/params.json"):
+    with pytest.raises(UserError, match="synth_body-small/params/params.json"):
         rep.report(tmp_path / "runs", tmp_path / "results")
 
 
 def test_bad_metrics_field_named(tmp_path):
     make_fake_runs(tmp_path / "runs")
-    path = rep.run_dir(tmp_path / "runs", "reconstruction", "synth_face", "sis") / "metrics.json"
+    path = fake_run_dir(tmp_path / "runs", "reconstruction", "synth_face", "sis") / "metrics.json"
     m = json.loads(path.read_text())
     del m["decoder_params"]
     path.write_text(json.dumps(m))
@@ -181,3 +190,70 @@ def test_cli(tmp_path, capsys, no_figures):
     out = capsys.readouterr().out.splitlines()
     assert [Path(p) for p in out] == written
     assert (tmp_path / "res/tables/table1.md").is_file()
+
+
+# --------------------------------------------------------------------------------------------
+# run discovery (no matrix): the user's own method, mixed profiles, duplicates, multi-seed
+# --------------------------------------------------------------------------------------------
+def test_discover_runs_reads_labels_and_skips_aggregated_seeds(tmp_path):
+    make_fake_runs(tmp_path / "runs")
+    agg = layout.run_dir(tmp_path / "runs", "quick", "synth_face", "small", "reconstruction", "sis", seeds=[2, 3])
+    rng = np.random.default_rng(5)
+    for s in (2, 3):   # seed2/ exists already (the one-seed run): a multi-seed run reuses it
+        d = agg / f"seed{s}"
+        m = fake_metrics("reconstruction", "sis", rng)
+        m.update(dataset="synth_face", size="small", method="sis", task="reconstruction", profile="quick", seed=s)
+        save_json(d / "metrics.json", m)
+    m = fake_metrics("reconstruction", "sis", rng)
+    m.update(dataset="synth_face", size="small", method="sis", task="reconstruction", profile="quick", seed=None,
+             seeds=[2, 3])
+    save_json(agg / "metrics.json", m)
+    records = rep.discover_runs(tmp_path / "runs")
+    sis = [r for r in records if r.key == ("reconstruction", "synth_face", "sis")]
+    assert [(r.seeds, r.seed, r.path) for r in sis] == [((2, 3), None, agg)]
+    n = len(MATRIX["datasets"]) * (len(MATRIX["reconstruction_methods"]) + len(MATRIX["super_resolution_methods"]))
+    assert len(records) == n
+    assert {(r.profile, r.size) for r in records} == {("quick", "small")}
+
+
+def test_users_own_method_appears_in_table1(tmp_path, no_figures):
+    make_fake_runs(tmp_path / "runs")
+    rng = np.random.default_rng(1)
+    for ds in MATRIX["datasets"]:
+        m = fake_metrics("reconstruction", "lsa_small", rng)
+        m.update(dataset=ds, size="small", method="mine", task="reconstruction", profile="quick", seed=2)
+        save_json(fake_run_dir(tmp_path / "runs", "reconstruction", ds, "mine") / "metrics.json", m)
+    rep.report(tmp_path / "runs", tmp_path / "results")
+    t1 = pd.read_csv(tmp_path / "results/tables/table1.csv")
+    assert list(t1[t1.dataset == "synth_face"].method) == [*MATRIX["reconstruction_methods"], "mine"]
+    assert (t1.status == "ok").all()
+    # the same root given as runs/<profile>/ works too
+    rep.report(tmp_path / "runs" / "quick", tmp_path / "results2")
+    assert pd.read_csv(tmp_path / "results2/tables/table1.csv").equals(t1)
+
+
+def test_mixed_profiles_are_one_clear_error(tmp_path, no_figures):
+    make_fake_runs(tmp_path / "runs")
+    make_fake_runs(tmp_path / "runs", size="tiny", profile="test")
+    with pytest.raises(UserError, match=r"holds runs of 2 profiles \(quick: 14 run\(s\).*test: 14 run\(s\).*--profile"):
+        rep.report(tmp_path / "runs", tmp_path / "results")
+    assert not (tmp_path / "results").exists()
+    rep.report(tmp_path / "runs", tmp_path / "results", profile="test")
+    assert set(pd.read_csv(tmp_path / "results/tables/table1.csv").profile) == {"test"}
+
+
+def test_two_runs_of_one_row_are_an_error(tmp_path):
+    make_fake_runs(tmp_path / "runs")
+    src = fake_run_dir(tmp_path / "runs", "reconstruction", "synth_face", "sis")
+    m = json.loads((src / "metrics.json").read_text())
+    m["seed"] = 3
+    save_json(src.parent / "seed3" / "metrics.json", m)
+    with pytest.raises(UserError, match=r"reconstruction/synth_face/sis: .*seed2 \(size small, seed 2\), .*seed3 "
+                                        r"\(size small, seed 3\).*seeds=\[\.\.\.\]"):
+        rep.report(tmp_path / "runs", tmp_path / "results")
+
+
+def test_empty_runs_root_is_an_error(tmp_path):
+    (tmp_path / "runs").mkdir()
+    with pytest.raises(UserError, match="no runs found"):
+        rep.report(tmp_path / "runs", tmp_path / "results")

@@ -25,11 +25,20 @@ printed. A params.yaml that cannot be explained this way (e.g. a derived key edi
 an error naming the keys. dvc.yaml lists the whole of params.yaml as a parameter of the train
 stages and ``dataset``/``paths``/``profile_name`` for the data stages, so any change reruns them.
 
-Train runs go to ``runs/<task>/<dataset>/<method>/`` (a DVC output, removed by DVC before the
-stage runs); ``metrics.json`` is then copied to ``results/runs/<task>/<dataset>/<method>/`` (a
-git-tracked DVC metric). Running this launcher by hand on an interrupted run folder resumes it
-(``benchmarks.train`` continues from checkpoints/last.pt when the config is the same); then
-``dvc commit <stage>`` records the outputs.
+Run folders follow the one layout of ``benchmarks/layout.py``: the train stage of
+``dataset=d method=m task=t`` owns ``<paths.runs>/<profile>/<d>-<size>/<t>/<m>/`` (a DVC output with
+``persist: true``) and trains into its ``seed<k>/`` (or, for ``seeds=[…]``, into the folder itself),
+exactly where a standalone ``python -m benchmarks.train`` of the same config writes. The run's
+``metrics.json`` is then copied to ``<paths.results>/runs/<t>/<d>/<m>/metrics.json`` (a git-tracked
+DVC metric; ``paths.results`` is ``results`` for the quick profile, ``results/<profile>`` otherwise).
+
+Resume under DVC: DVC would delete a stage's outputs before running it; the train outputs are
+``persist: true`` instead, and the launcher decides. It stamps ``launch.json`` in the folder (a
+digest of the stage's dependencies as dvc.yaml lists them — code, conf, data — and the command) and
+marks it finished when the run ends. Rerunning the stage on a folder whose stamp matches and is not
+finished (the run was killed) keeps it, and ``benchmarks.train`` continues from
+``checkpoints/last.pt`` (its own config check still refuses a checkpoint of another config). Any
+other folder (no stamp, other inputs, a finished run that DVC reruns) is removed first, as DVC would.
 """
 from __future__ import annotations
 
@@ -44,14 +53,15 @@ from typing import Any, Iterable, Mapping, Sequence
 
 import yaml
 
+from benchmarks import layout
 from data_pipelines.errors import UserError, report_user_errors
 
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
-MATRIX_FILE = Path(__file__).resolve().parent / "matrix.yaml"
 MATRIX_GROUPS = ("dataset", "method", "task")
 STAGES = ("prepare", "parameterize", "hierarchy", "count_params", "train")
-RESULTS_RUNS = Path("results") / "runs"
+DVC_YAML = REPO / "dvc.yaml"
+STAMP = "launch.json"
 
 
 # --------------------------------------------------------------------------------------------
@@ -281,14 +291,35 @@ def _default_choice(group: str) -> str | None:
     return None
 
 
-def run_dir(task: str, dataset: str, method: str, runs_root: str | None = None) -> Path:
-    root = runs_root or yaml.safe_load(MATRIX_FILE.read_text())["matrix"]["runs"]
-    return Path(root) / task / dataset / method
+def _item_layout(item: Mapping[str, str], cfg) -> tuple[str, str, str]:
+    """(runs root, profile, size) of an item's composed config."""
+    from omegaconf import OmegaConf
+
+    return (str(OmegaConf.select(cfg, "paths.runs", default="runs")), str(cfg.profile_name), str(cfg.dataset.size))
 
 
-def params_dir(dataset: str, runs_root: str | None = None) -> Path:
-    root = runs_root or yaml.safe_load(MATRIX_FILE.read_text())["matrix"]["runs"]
-    return Path(root) / "params" / dataset
+def method_dir(item: Mapping[str, str], cfg) -> Path:
+    """The train stage's DVC output: ``<runs>/<profile>/<dataset>-<size>/<task>/<method>``."""
+    runs, profile, size = _item_layout(item, cfg)
+    return layout.method_dir(runs, profile, item["dataset"], size, item["task"], item["method"])
+
+
+def run_dir(item: Mapping[str, str], cfg) -> Path:
+    """The run folder inside it (``seed<k>/``, or the folder itself for ``seeds=[…]``)."""
+    runs, profile, size = _item_layout(item, cfg)
+    return layout.run_dir(runs, profile, item["dataset"], size, item["task"], item["method"],
+                          cfg.seed, cfg.get("seeds"))
+
+
+def params_dir(item: Mapping[str, str], cfg) -> Path:
+    runs, profile, size = _item_layout(item, cfg)
+    return layout.params_dir(runs, profile, item["dataset"], size)
+
+
+def results_dir(cfg) -> Path:
+    from omegaconf import OmegaConf
+
+    return Path(str(OmegaConf.select(cfg, "paths.results", default="results")))
 
 
 def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[list[str], Any]:
@@ -314,13 +345,13 @@ def build_command(stage: str, item: Mapping[str, str], params: Mapping[str, Any]
     if stage == "hierarchy":
         return py + ["data_pipelines.hierarchy", f"mesh={template}", f"out={cfg.paths.hierarchy}"], cfg
     if stage == "count_params":
-        out = params_dir(item["dataset"])
+        out = params_dir(item, cfg)
         return py + ["benchmarks.params", *overrides, f"out_dir={out}", f"hydra.run.dir={out}"], cfg
     if stage == "train":
         missing = [g for g in MATRIX_GROUPS if g not in item]
         if missing:
             raise UserError(f"launch train: needs {', '.join(f'{g}=<name>' for g in missing)}")
-        out = run_dir(item["task"], item["dataset"], item["method"])
+        out = run_dir(item, cfg)
         return py + ["benchmarks.train", *overrides, f"hydra.run.dir={out}"], cfg
     raise UserError(f"launch: unknown stage {stage!r} (one of {', '.join(STAGES)})")
 
@@ -329,11 +360,11 @@ REQUIRED_METRICS = ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "l2_mm_per_mesh",
                     "total_params", "continuous", "test_set_inference_s")
 
 
-def publish_metrics(item: Mapping[str, str]) -> Path:
-    """Check runs/<task>/<dataset>/<method>/metrics.json and copy it to results/runs/… (git)."""
+def publish_metrics(item: Mapping[str, str], cfg) -> Path:
+    """Check the run's metrics.json and copy it to <paths.results>/runs/<task>/<dataset>/<method>/ (git)."""
     from data_pipelines.mesh_io import atomic_path
 
-    src = run_dir(item["task"], item["dataset"], item["method"]) / "metrics.json"
+    src = run_dir(item, cfg) / "metrics.json"
     if not src.is_file():
         raise UserError(f"{src}: train finished without writing metrics.json")
     metrics = json.loads(src.read_text())
@@ -341,10 +372,78 @@ def publish_metrics(item: Mapping[str, str]) -> Path:
     absent = [k for k in required if k not in metrics]
     if absent:
         raise UserError(f"{src}: missing field(s) {', '.join(absent)}")
-    dst = RESULTS_RUNS / item["task"] / item["dataset"] / item["method"] / "metrics.json"
+    dst = results_dir(cfg) / "runs" / item["task"] / item["dataset"] / item["method"] / "metrics.json"
     with atomic_path(dst) as tmp:
         tmp.write_bytes(src.read_bytes())
     return dst
+
+
+# --------------------------------------------------------------------------------------------
+# resume under DVC (persist: true outputs, the launcher decides)
+# --------------------------------------------------------------------------------------------
+def stage_deps(item: Mapping[str, str], params: Mapping[str, Any], dvc_yaml: Path = DVC_YAML) -> list[str]:
+    """The dependencies dvc.yaml lists for the item's train stage, ``${…}`` filled in."""
+    import re
+
+    spec = yaml.safe_load(Path(dvc_yaml).read_text()) if Path(dvc_yaml).is_file() else {}
+    deps = ((spec.get("stages") or {}).get(f"train_{item['task']}") or {}).get("deps") or []
+
+    def value(match):
+        key = match.group(1)
+        if key.startswith("item."):
+            return str(item[key[5:]])
+        return str(_get(params, key, default=match.group(0)))
+
+    return [re.sub(r"\$\{([^}]+)\}", value, str(d)) for d in deps]
+
+
+def inputs_digest(paths: Sequence[str], command: Sequence[str]) -> str:
+    """sha256 over the contents of ``paths`` (files, folders walked in sorted order) and the command."""
+    import hashlib
+
+    h = hashlib.sha256(json.dumps(list(command)).encode())
+    for rel in sorted(set(paths)):
+        p = Path(rel)
+        files = [p] if p.is_file() else sorted(f for f in p.rglob("*") if f.is_file() and "__pycache__" not in f.parts
+                                               and f.suffix != ".pyc") if p.is_dir() else []
+        h.update(f"\0{rel}\0{len(files)}".encode())
+        for f in files:
+            h.update(f"\0{f.relative_to(p) if f != p else ''}\0".encode())
+            h.update(hashlib.sha256(f.read_bytes()).digest())
+    return h.hexdigest()
+
+
+def prepare_run_folder(folder: Path, digest: str) -> str:
+    """Keep ``folder`` when it holds an unfinished run of these inputs (→ 'resume'); otherwise remove
+    it, as DVC removes a stage's outputs (→ 'fresh'). Then stamp it as running."""
+    import shutil
+
+    from data_pipelines.mesh_io import save_json
+
+    folder = Path(folder)
+    stamp = folder / STAMP
+    action = "fresh"
+    if folder.exists():
+        try:
+            prev = json.loads(stamp.read_text()) if stamp.is_file() else None
+        except ValueError:
+            prev = None
+        if prev and prev.get("inputs") == digest and prev.get("status") == "running":
+            action = "resume"
+            print(f"launch: {folder}: an unfinished run of the same inputs: resuming it", flush=True)
+        else:
+            why = ("no launch stamp" if prev is None else
+                   "its run finished" if prev.get("inputs") == digest else "its run had other inputs")
+            print(f"launch: {folder}: {why}; removing it (DVC reruns this stage from scratch)", flush=True)
+            shutil.rmtree(folder) if folder.is_dir() else folder.unlink()
+    save_json(stamp, {"inputs": digest, "status": "running"})
+    return action
+
+
+def finish_run_folder(folder: Path, digest: str) -> None:
+    from data_pipelines.mesh_io import save_json
+
+    save_json(Path(folder) / STAMP, {"inputs": digest, "status": "finished"})
 
 
 def parse_item(tokens: Sequence[str]) -> dict[str, str]:
@@ -373,17 +472,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     if "dataset" not in item:
         raise UserError("launch: dataset=<name> is required")
     params = load_params(args.params)
-    cmd, _ = build_command(args.stage, item, params)
+    cmd, cfg = build_command(args.stage, item, params)
     print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
     if args.dry_run:
         return 0
+    if args.stage == "train":
+        folder = method_dir(item, cfg)
+        digest = inputs_digest(stage_deps(item, params), ["python", *cmd[1:]])
+        prepare_run_folder(folder, digest)
     rc = subprocess.call(cmd)
     if rc != 0:
         return rc
     if args.stage == "train":
-        print(f"published {publish_metrics(item)}")
+        print(f"published {publish_metrics(item, cfg)}")
+        finish_run_folder(folder, digest)
     if args.stage == "count_params":
-        path = params_dir(item["dataset"]) / "params.json"
+        path = params_dir(item, cfg) / "params.json"
         if not path.is_file() or not isinstance(json.loads(path.read_text()), list):
             raise UserError(f"{path}: benchmarks.params did not write a JSON list")
     return 0

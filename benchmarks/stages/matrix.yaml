@@ -1,11 +1,10 @@
-# The experiment matrix: which runs the DVC pipeline trains and the report expects.
-# Read by dvc.yaml (`vars:`) and by benchmarks.report / benchmarks.stages.launch; the one place
-# to add a dataset or method. Keys must not collide with params.yaml's top-level keys.
+# The experiment matrix: which runs the DVC pipeline trains (read by dvc.yaml `vars:`). The report
+# does not read it: it finds runs by their metrics.json (benchmarks/report.py discover_runs), so a
+# run trained by hand into the runs root appears in the tables too. Keys must not collide with
+# params.yaml's top-level keys. Run folders: benchmarks/layout.py (paths.runs in conf/config.yaml).
 matrix:
   datasets: [synth_face, synth_body]
   # reconstruction (paper Table I)
   reconstruction_methods: [lsa_small, feastnet, tdeform, sis]
   # super-resolution (paper Figs.: SIS local vs BCI, ablation SIS w/o fusion)
   super_resolution_methods: [sis_local, sis_wo_fusion, bci]
-  # where each run's folder lives: <runs>/<task>/<dataset>/<method>/
-  runs: runs

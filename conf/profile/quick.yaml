@@ -7,6 +7,8 @@
 # epochs still give ~250 optimiser steps per run. Results are labelled "profile": "quick" in
 # metrics.json; they are not the paper's numbers.
 profile_name: quick
+paths:
+  results: results   # the committed results/ (other profiles: results/<profile>/)
 dataset:
   size: small
 train:
