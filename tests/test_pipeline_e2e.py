@@ -15,6 +15,7 @@ import pytest
 import torch
 
 from bench_helpers import compose_cfg
+from benchmarks import layout
 from benchmarks.report import load_matrix, report
 from benchmarks.train import train
 from data_pipelines import hierarchy, parameterize
@@ -47,7 +48,7 @@ def test_test_profile_pipeline_fills_both_tables(tmp_path, single_thread):
         for task, key in (("reconstruction", "reconstruction_methods"), ("super_resolution", "super_resolution_methods")):
             for m in matrix[key]:
                 run_cfg = compose_cfg([f"dataset={ds}", f"method={m}", f"task={task}", "profile=test",
-                                       f"paths.data={data}"], out_dir=runs / task / ds / m)
+                                       f"paths.data={data}"], out_dir=layout.run_dir(runs, "test", ds, "tiny", task, m))
                 metrics = train(run_cfg)
                 assert math.isfinite(metrics["l2_mm_mean"]), (ds, m)
 

@@ -1,0 +1,93 @@
+"""Workflows as users run them: one run layout for train / params / DVC / report, benchmarks.params
+never touching a training run, and `dvc queue start` that never hangs silently."""
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from hydra import compose, initialize_config_dir
+from hydra.core.global_hydra import GlobalHydra
+from hydra.core.hydra_config import HydraConfig
+
+from benchmarks import layout
+from benchmarks.stages import launch
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _hydra_run_dir(overrides: list[str]) -> Path:
+    """conf/config.yaml's hydra.run.dir as Hydra resolves it for ``python -m benchmarks.train <overrides>``."""
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(REPO / "conf"), version_base=None):
+        cfg = compose("config", overrides=overrides, return_hydra_config=True)
+        HydraConfig.instance().set_config(cfg)
+        return Path(str(cfg.hydra.run.dir))
+
+
+@pytest.mark.parametrize("overrides", [
+    ["profile=test", "method=sis_local", "task=super_resolution", "seed=3"],
+    ["dataset=synth_body", "method=tdeform"],
+    ["profile=test", "seeds=[2,3,4]"],
+])
+def test_standalone_run_dir_is_the_dvc_stage_folder(overrides):
+    """A standalone benchmarks.train writes exactly where the DVC train stage of the same config
+    trains (so the report, reading either, sees one run)."""
+    params = launch.composed_params(overrides)
+    item = {"dataset": params["dataset"]["name"], "method": params["method"]["name"], "task": params["task"]["name"]}
+    cmd, cfg = launch.build_command("train", item, params)
+    assert cmd[-1] == f"hydra.run.dir={_hydra_run_dir(overrides)}"
+    seeds = params.get("seeds")
+    expected = layout.run_dir("runs", params["profile_name"], item["dataset"], params["dataset"]["size"],
+                              item["task"], item["method"], params["seed"], seeds)
+    assert _hydra_run_dir(overrides) == expected
+    if seeds:   # a multi-seed run is the method folder; its seeds go to seed<k>/ inside it
+        assert expected == layout.method_dir("runs", "test", "synth_face", "tiny", "reconstruction", "sis")
+    else:
+        assert expected.name == f"seed{params['seed']}"
+
+
+def test_params_never_writes_into_a_training_run_folder(tmp_path):
+    """`benchmarks.params … train.epochs=99` used to leave `epochs: 99` in the finished run's
+    .hydra/config.yaml (its Hydra run dir was the run's folder); now it has a folder of its own,
+    where the report looks."""
+    run = layout.run_dir(tmp_path / "runs", "test", "synth_face", "tiny", "reconstruction", "sis", 2)
+    (run / ".hydra").mkdir(parents=True)
+    (run / ".hydra" / "config.yaml").write_text("train:\n  epochs: 2\n")
+    before = {p: p.read_bytes() for p in run.rglob("*") if p.is_file()}
+    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    res = subprocess.run([sys.executable, "-m", "benchmarks.params", "dataset=synth_face", "profile=test",
+                          "train.epochs=99", f"paths.runs={tmp_path / 'runs'}", f"paths.data={tmp_path / 'nodata'}"],
+                         cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr
+    out = Path(res.stdout.strip().splitlines()[-1])
+    assert out == layout.params_dir(tmp_path / "runs", "test", "synth_face", "tiny") / "params.json"
+    assert isinstance(json.loads(out.read_text()), list)
+    assert {p: p.read_bytes() for p in run.rglob("*") if p.is_file()} == before
+    assert (out.parent / ".hydra" / "config.yaml").is_file()
+
+
+def test_queue_start_without_dvc_on_path_is_one_clear_error(tmp_path):
+    """DVC would spawn its worker as `dvc` from PATH, fail inside its daemon and leave the tasks
+    Queued forever; the queue command refuses first, saying what to run instead."""
+    env = {k: v for k, v in os.environ.items() if k != "VIRTUAL_ENV"}
+    env["PATH"] = os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
+                                  if p and not (Path(p) / "dvc").exists())
+    env["PYTHONPATH"] = str(REPO)
+    res = subprocess.run([sys.executable, "-m", "benchmarks.stages.queue", "start"], cwd=tmp_path, env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert res.returncode == 2
+    (line,) = res.stderr.strip().splitlines()
+    assert line.startswith("error: dvc queue start: ") and "sh benchmarks/stages/dvc queue start" in line
+
+
+def test_queue_status_parsing():
+    from benchmarks.stages.queue import workers_and_queued
+
+    status = ("Task     Name    Created    Status\n0a1b2c3  lrq-1   10:01 AM   Queued\n"
+              "4d5e6f7  lrq-2   10:01 AM   Success\n\nWorker status: 0 active, 1 idle\n")
+    assert workers_and_queued(status) == (1, 1)
+    assert workers_and_queued("No experiment tasks in the queue.\nWorker status: 0 active, 0 idle") == (0, 0)
