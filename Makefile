@@ -26,11 +26,20 @@ perf: $(STAMP)  ## performance suite → results/perf.{json,md}
 clean:
 	rm -rf $(VENV) data runs
 
-# DVC pipeline (dvc.yaml). Its commands call `python`, so the venv goes first on PATH.
-.PHONY: params pipeline report
+# DVC pipeline (dvc.yaml), through benchmarks/stages/dvc: the venv's dvc with its bin/ first on
+# PATH (DVC starts queue workers as `dvc` from PATH), whether or not the venv is activated.
+DVC := sh benchmarks/stages/dvc
+.PHONY: params pipeline report queue exp-show
 params: $(STAMP)  ## regenerate params.yaml from conf/ (commit it with any change to conf/ defaults)
 	$(BIN)/python -m benchmarks.stages.launch params
 pipeline: $(STAMP)  ## dvc repro: data → train matrix → results/ (quick profile by default)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
-report: $(STAMP)  ## results/ from the existing runs/ (no training)
-	$(BIN)/python -m benchmarks.report --runs runs --out results --data data --size $$($(BIN)/python -c "import yaml; print(yaml.safe_load(open('params.yaml'))['dataset']['size'])")
+	$(DVC) repro
+report: $(STAMP)  ## results/ from the quick profile's runs (runs/quick/, every run found there; no training)
+	$(BIN)/python -m benchmarks.report --runs runs/quick --out results --data data
+queue: $(STAMP)  ## run the queued experiments (dvc queue start; waits until a worker runs)
+	$(DVC) queue start
+# `dvc exp show` lists every composed param (hundreds of columns): keep the experiment, its
+# profile / seed / training length, the main metric of each run, and the changed params it was run with.
+EXP_KEEP ?= Experiment|Created|State|profile_name|^seed$$|train\.epochs|train\.lr|l2_mm_mean$$
+exp-show: $(STAMP)  ## readable `dvc exp show`: one row per experiment, the metrics that matter per run
+	$(DVC) exp show --no-pager --drop '.*' --keep '$(EXP_KEEP)' $(EXP_SHOW_ARGS)

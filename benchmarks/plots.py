@@ -166,7 +166,9 @@ def plot_qualitative(entries: Mapping[str, Mapping[str, Mapping[str, np.ndarray]
                      methods: Sequence[str], stem: Path, missing_note: Sequence[str] = ()) -> list[Path]:
     """Per-vertex error maps (mm) of one test mesh: per dataset a row [ground truth, method…].
 
-    ``entries[dataset][method]`` = {"pred": (V,3) m, "target": (V,3) m, "faces": (F,3)} or None.
+    ``entries[dataset][method]`` = {"pred": (V,3) m, "target": (V,3) m, "faces": (F,3)} or None,
+    optionally ``points`` (nominal input size), ``actual_points`` (the count used on this template:
+    nominal × V / nominal_vertices, from the run's metrics.json) and ``profile`` (the title says it).
     Colour scale shared per row (0 … 99th percentile over the row's methods).
     """
     datasets = list(entries)
@@ -198,12 +200,20 @@ def plot_qualitative(entries: Mapping[str, Mapping[str, Mapping[str, np.ndarray]
                         va="center", color="red", transform=ax.transAxes, fontsize=9)
                 continue
             render_mesh(ax, it["pred"], it["faces"], vertex_to_face(errs[m], it["faces"]), cmap="inferno", norm=norm)
-            pts = it.get("points")
-            pts_txt = f", {int(pts)} input points" if pts is not None and int(pts) > 0 else ""
+            pts, actual = it.get("points"), it.get("actual_points")
+            pts_txt = ""
+            if actual is not None and int(actual) > 0:     # the count the model saw, with the nominal one
+                pts_txt = f", {int(actual)} input points" + (f" ({int(pts)} nominal)" if pts is not None else "")
+            elif pts is not None and int(pts) > 0:
+                pts_txt = f", {int(pts)} input points (nominal)"
             ax.set_title(f"{METHOD_LABELS.get(m, m)}{pts_txt}\nmean error {errs[m].mean():.3f} mm", fontsize=9)
         sm = plt.cm.ScalarMappable(norm=norm, cmap="inferno")
         fig.colorbar(sm, ax=list(row), shrink=0.85, label="per-vertex L2 error (mm)\n(scale clipped at the 99th pct.)")
     title = "Qualitative super-resolution: per-vertex error on the predicted mesh"
+    profiles = sorted({str(it["profile"]) for items in entries.values() for it in items.values()
+                       if it is not None and it.get("profile")})
+    if profiles:
+        title += f" ({', '.join(profiles)} profile)"
     if missing_note:
         title += "\n(missing: " + ", ".join(missing_note) + ")"
     fig.suptitle(title, fontsize=11)

@@ -465,6 +465,12 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
             entries[ds][m] = load_qualitative(q)
             if entries[ds][m] is None:
                 missing_q.append(str(q))
+            elif r is not None:            # label the figure with what the run really used
+                nominal = entries[ds][m].get("points")
+                actual = (r.metrics.get("points") or {}).get(str(int(nominal))) if nominal is not None else None
+                if actual is not None:
+                    entries[ds][m]["actual_points"] = int(actual)
+                entries[ds][m]["profile"] = r.profile
     if missing_q:
         print(f"warning: qualitative figure incomplete, missing {', '.join(missing_q)}")
     written += plots.plot_qualitative(entries, QUALITATIVE_METHODS, fig / "qualitative", missing_q)

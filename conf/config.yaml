@@ -70,3 +70,6 @@ hydra:
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:
+    refuse_other_sweep:   # a multirun into another sweep's folder: refused before multirun.yaml is rewritten
+      _target_: benchmarks.sweep_guard.RefuseOtherSweep

@@ -271,7 +271,7 @@ def fake_pipeline(tmp_path_factory):
     root = tmp_path_factory.mktemp("pipeline")
     for rel in ("dvc.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
                 "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
-                "benchmarks/paper.py", "benchmarks/layout.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py",
+                "benchmarks/paper.py", "benchmarks/layout.py", "benchmarks/sweep_guard.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py",
                 "benchmarks/stages/python", "benchmarks/stages/dvc", "benchmarks/stages/queue.py",
                 "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py"):
         src, dst = REPO / rel, root / rel

@@ -53,3 +53,35 @@ def test_one_job_through_submitit_local(tmp_path):
     m = json.loads((sweep / "0" / "metrics.json").read_text())
     assert m["epochs_trained"] == 1
     assert any((sweep / ".submitit").iterdir())
+
+
+def test_other_sweep_into_the_same_folder_is_refused_before_multirun_yaml_changes(tmp_path):
+    """A second, different multirun into a sweep folder: one error line, exit 2, multirun.yaml and
+    the jobs untouched (benchmarks/sweep_guard.py); the same sweep again is allowed (resume)."""
+    sweep = tmp_path / "sweep"
+    args = [str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-3", f"hydra.sweep.dir={sweep}"]
+    _run(args, cwd=tmp_path)
+    before = {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    other = subprocess.run([*[sys.executable], str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-2",
+                            f"hydra.sweep.dir={sweep}"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                           timeout=120)
+    assert other.returncode == 2
+    assert other.stderr.strip().splitlines()[-1].startswith(f"error: {sweep / 'multirun.yaml'}: holds another sweep")
+    assert {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()} == before
+
+
+def test_the_same_sweep_again_is_allowed(tmp_path):
+    """Rerunning the same sweep (e.g. after killed jobs) goes on; a different one stops (exit 2)."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.sweep_guard import RefuseOtherSweep
+
+    def cfg(lr):
+        return OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "sweeper": {"params": None},
+                                           "overrides": {"task": ["profile=test", f"train.lr={lr}"]}}})
+    OmegaConf.save(cfg("1e-3"), tmp_path / "multirun.yaml")
+    RefuseOtherSweep().on_multirun_start(cfg("1e-3"))
+    with pytest.raises(SystemExit) as exc:
+        RefuseOtherSweep().on_multirun_start(cfg("1e-2"))
+    assert exc.value.code == 2
