@@ -21,7 +21,7 @@ def _run(args, cwd, timeout=120):
 
 
 def test_sweep_config_composes_with_the_real_entry_point(tmp_path):
-    p = _run(["-m", "benchmarks.train", "+experiment=sweep_sis_lr_latent", "hydra/launcher=joblib",
+    p = _run(["-m", "benchmarks.train", "+experiment=sweep_sis_lr_latent", "hydra/launcher=local_joblib",
               "--cfg", "hydra"], cwd=REPO)
     assert "runs/sweeps/sweep_sis_lr_latent" in p.stdout
     assert "train.lr: 1e-3,3e-4" in p.stdout and "method.latent: 32,64" in p.stdout
@@ -31,7 +31,7 @@ def test_sweep_config_composes_with_the_real_entry_point(tmp_path):
 def test_two_job_sweep_with_joblib(tmp_path):
     sweep = tmp_path / "sweep"
     _run([str(APP), "-m", "+experiment=sweep_sis_lr_latent", "profile=test", "method.latent=8",
-          "hydra/launcher=joblib", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+          "hydra/launcher=local_joblib", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
     assert [j.name for j in jobs] == ["0", "1"]
     lrs = set()
@@ -48,7 +48,7 @@ def test_two_job_sweep_with_joblib(tmp_path):
 def test_one_job_through_submitit_local(tmp_path):
     pytest.importorskip("submitit")
     sweep = tmp_path / "sweep"
-    _run([str(APP), "-m", "profile=test", "train.epochs=1", "hydra/launcher=submitit_local",
+    _run([str(APP), "-m", "profile=test", "train.epochs=1", "hydra/launcher=local_submitit",
           "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
     m = json.loads((sweep / "0" / "metrics.json").read_text())
     assert m["epochs_trained"] == 1

@@ -1,6 +1,6 @@
 # @package _global_
 # Example sweep: SIS learning rate × latent size.
-#   python -m benchmarks.train -m +experiment=sweep_sis_lr_latent hydra/launcher=joblib
+#   python -m benchmarks.train -m +experiment=sweep_sis_lr_latent hydra/launcher=local_joblib
 # Jobs go to runs/sweeps/sweep_sis_lr_latent/<job number>/ (overrides in .hydra/overrides.yaml,
 # the sweep's parameter table in multirun.yaml).
 defaults:

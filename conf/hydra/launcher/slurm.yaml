@@ -1,6 +1,12 @@
-# Cluster sweeps: python -m benchmarks.train -m ... hydra/launcher=submitit_slurm \
+# Cluster sweeps: python -m benchmarks.train -m ... hydra/launcher=slurm \
 #   hydra.launcher.partition=<p> hydra.launcher.timeout_min=<min> ...
 # A job that hits its time limit can be requeued (max_num_timeout) and resumes from last.pt.
+# Extends the plugin's schema `submitit_slurm` explicitly (a file named like it would be matched to it
+# implicitly, which Hydra warns about in every job); `hydra/launcher=submitit_slurm` is the plugin's own.
+defaults:
+  - submitit_slurm
+  - _self_
+
 _target_: hydra_plugins.hydra_submitit_launcher.submitit_launcher.SlurmLauncher
 submitit_folder: ${hydra.sweep.dir}/.submitit/%j
 timeout_min: 240
