@@ -80,14 +80,22 @@ def plot_points_curves(df: pd.DataFrame, methods: Sequence[str], stem: Path, tit
 
 def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
                metric: str = "l2_mm_mean") -> list[Path]:
-    """Sweep overview: ``metric`` vs the first swept key, one line per combination of the others."""
+    """Sweep overview: ``metric`` vs the first swept key, one line per combination of the others;
+    error bars: the 95 % CI over test meshes (``l2_mm_ci95``) where the metric is ``l2_mm_mean``."""
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     ok = df[df.get("status", "ok") == "ok"] if "status" in df else df
+    ci_col = "l2_mm_ci95" if metric == "l2_mm_mean" and "l2_mm_ci95" in df else None
+
+    def yerr(g):
+        if ci_col is None:
+            return None
+        ci = g[ci_col].astype(float).to_numpy()
+        return np.where(np.isfinite(ci), ci, 0.0)
     ylabel = {"l2_mm_mean": "L2 error (mm)", "test_set_inference_s": "test-set inference time (s)"}.get(metric, metric)
     if ok.empty or metric not in ok:
         ax.text(0.5, 0.5, "no finished jobs", ha="center", va="center", transform=ax.transAxes, color="red")
     elif not swept:
-        ax.bar(ok["job"].astype(str), ok[metric].astype(float))
+        ax.bar(ok["job"].astype(str), ok[metric].astype(float), yerr=yerr(ok), capsize=3)
         ax.set_xlabel("job")
     else:
         x, others = swept[0], list(swept[1:])
@@ -99,10 +107,10 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
             label = ", ".join(f"{k}={v}" for k, v in zip(others, key)) or metric
             if numeric:
                 g = g.assign(_x=pd.to_numeric(g[x])).sort_values("_x")
-                ax.plot(g["_x"], g[metric].astype(float), marker="o", label=label)
+                ax.errorbar(g["_x"], g[metric].astype(float), yerr=yerr(g), marker="o", capsize=3, label=label)
             else:
-                ax.plot([cats.index(v) for v in g[x].astype(str)], g[metric].astype(float), marker="o",
-                        linestyle="none", label=label)
+                ax.errorbar([cats.index(v) for v in g[x].astype(str)], g[metric].astype(float), yerr=yerr(g),
+                            marker="o", capsize=3, linestyle="none", label=label)
         if not numeric:
             ax.set_xticks(range(len(cats)), cats, rotation=30, ha="right")
         else:
@@ -117,7 +125,10 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
             ax.legend(fontsize=8)
     ax.set_ylabel(ylabel)
     n_missing = int((df["status"] != "ok").sum()) if "status" in df else 0
-    ax.set_title(f"sweep {name}: {ylabel} per job" + (f"\n({n_missing} of {len(df)} jobs missing metrics.json)" if n_missing else ""))
+    profiles = sorted({str(p) for p in df.get("profile", []) if isinstance(p, str) and p})
+    notes = [f"{', '.join(profiles)} profile" if profiles else "", "error bars: 95 % CI over test meshes" if ci_col else ""]
+    ax.set_title(f"sweep {name}: {ylabel} per job" + (f" ({'; '.join(n for n in notes if n)})" if any(notes) else "")
+                 + (f"\n({n_missing} of {len(df)} jobs missing metrics.json)" if n_missing else ""), fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, stem)
