@@ -233,6 +233,31 @@ def case_perf_unknown_method(tmp):
     return (lambda: perf.main.__wrapped__(["--methods", "sis,nope", "--out", str(out)])), [out]
 
 
+def case_report_mixed_profiles(tmp):
+    from benchmarks import report
+    from test_report import make_fake_runs
+
+    make_fake_runs(tmp / "runs")
+    make_fake_runs(tmp / "runs", size="tiny", profile="test")
+    out = tmp / "results"
+    return (lambda: report.main(["--runs", str(tmp / "runs"), "--out", str(out)])), [out]
+
+
+def case_report_two_runs_one_row(tmp):
+    import json
+
+    from benchmarks import layout, report
+    from test_report import make_fake_runs
+
+    make_fake_runs(tmp / "runs")
+    src = layout.run_dir(tmp / "runs", "quick", "synth_face", "small", "reconstruction", "sis", 2) / "metrics.json"
+    dst = src.parent.parent / "seed3" / "metrics.json"
+    dst.parent.mkdir()
+    dst.write_text(json.dumps({**json.loads(src.read_text()), "seed": 3}))
+    out = tmp / "results"
+    return (lambda: report.main(["--runs", str(tmp / "runs"), "--out", str(out)])), [out]
+
+
 CASES: dict[str, Case] = {
     "wrong_vertex_count": Case("prepare (COMA)", "a mesh with 40 vertices, template has 42",
         lambda t: _coma(t, lambda p: write_ply_file(p, *[a[:n] for a, n in zip(small_template(), (40, 5))])),
@@ -293,6 +318,12 @@ CASES: dict[str, Case] = {
         r"best\.pt: checkpoint was written by a different config \(train\.lr: 0\.001 \(checkpoint\) vs 0\.01 \(now\)\)"),
     "interrupted_run": Case("evaluate", "run killed before its first checkpoint",
         case_interrupted_before_checkpoint, r"best\.pt: no checkpoint to evaluate; train first"),
+    "report_mixed_profiles": Case("report", "--runs holding quick- and test-profile runs",
+        case_report_mixed_profiles, r"runs: holds runs of 2 profiles \(quick: 14 run\(s\), e\.g\. .*; test: 14 run\(s\).*\); "
+                                    r"a report covers one: pass --profile <name> or --runs .*runs/<profile>"),
+    "report_two_runs_one_row": Case("report", "seed2/ and seed3/ of one task/dataset/method, no multi-seed aggregate",
+        case_report_two_runs_one_row, r"several runs of the same task/dataset/method \(reconstruction/synth_face/sis: "
+                                      r".*seed2 \(size small, seed 2\), .*seed3 \(size small, seed 3\)\)"),
     "perf_unknown_method": Case("perf", "--methods sis,nope",
         case_perf_unknown_method, r"--methods: unknown method\(s\) nope"),
 }
