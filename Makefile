@@ -38,8 +38,7 @@ report: $(STAMP)  ## results/ from the quick profile's runs (runs/quick/, every 
 	$(BIN)/python -m benchmarks.report --runs runs/quick --out results --data data
 queue: $(STAMP)  ## run the queued experiments (dvc queue start; waits until a worker runs)
 	$(DVC) queue start
-# `dvc exp show` lists every composed param (hundreds of columns): keep the experiment, its
-# profile / seed / training length, the main metric of each run, and the changed params it was run with.
-EXP_KEEP ?= Experiment|Created|State|profile_name|^seed$$|train\.epochs|train\.lr|l2_mm_mean$$
-exp-show: $(STAMP)  ## readable `dvc exp show`: one row per experiment, the metrics that matter per run
-	$(DVC) exp show --no-pager --drop '.*' --keep '$(EXP_KEEP)' $(EXP_SHOW_ARGS)
+# `dvc exp show` lists every composed param (over a thousand columns): this prints one line per
+# experiment × run with profile, seed, epochs, the main metrics and the overrides it was run with.
+exp-show: $(STAMP)  ## readable `dvc exp show` (EXP_SHOW_ARGS='--metrics l2_mm_mean,dense_l2_mm --all')
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m benchmarks.stages.exps $(EXP_SHOW_ARGS)

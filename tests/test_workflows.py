@@ -91,3 +91,27 @@ def test_queue_status_parsing():
               "4d5e6f7  lrq-2   10:01 AM   Success\n\nWorker status: 0 active, 1 idle\n")
     assert workers_and_queued(status) == (1, 1)
     assert workers_and_queued("No experiment tasks in the queue.\nWorker status: 0 active, 0 idle") == (0, 0)
+
+
+def test_exp_table_is_one_line_per_experiment_and_run():
+    """`make exp-show`: per experiment only the runs it changed, with the overrides it ran with."""
+    from benchmarks.stages.exps import rows
+
+    quick = launch.composed_params()
+    test = launch.composed_params(["train.lr=0.01"])
+
+    def rev(params, l2):
+        metrics = {f"results/runs/reconstruction/synth_face/{m}/metrics.json":
+                   {"data": {"l2_mm_mean": v, "profile": params["profile_name"], "seed": 2, "epochs_trained": 2}}
+                   for m, v in l2.items()}
+        return {"params": {"params.yaml": {"data": params}}, "metrics": metrics}
+
+    show = [{"rev": "workspace", "data": rev(quick, {"sis": 1.0, "tdeform": 2.0})},
+            {"rev": "abc", "name": "main", "data": rev(quick, {"sis": 1.0, "tdeform": 2.0}),
+             "experiments": [{"name": "lrx", "revs": [{"rev": "def", "data": rev(test, {"sis": 0.5, "tdeform": 2.0})}]}]}]
+    body = rows(show, ["l2_mm_mean"])
+    assert [r[:2] for r in body] == [["workspace", "reconstruction/synth_face/sis"], ["", "reconstruction/synth_face/tdeform"],
+                                     ["main", "reconstruction/synth_face/sis"], ["", "reconstruction/synth_face/tdeform"],
+                                     ["  lrx", "reconstruction/synth_face/sis"]]
+    assert body[-1][2:] == ["quick", "2", "2", "0.5", "train.lr=0.01"]
+    assert body[0][-1] == "" and len(rows(show, ["l2_mm_mean"], every_run=True)) == 6
