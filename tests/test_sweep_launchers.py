@@ -57,13 +57,17 @@ def test_one_job_through_submitit_local(tmp_path):
 
 def test_other_sweep_into_the_same_folder_is_refused_before_multirun_yaml_changes(tmp_path):
     """A second, different multirun into a sweep folder: one error line, exit 2, multirun.yaml and
-    the jobs untouched (benchmarks/sweep_guard.py); the same sweep again is allowed (resume)."""
+    the jobs untouched (benchmarks/sweep_guard.py)."""
+    from omegaconf import OmegaConf
+
     sweep = tmp_path / "sweep"
-    args = [str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-3", f"hydra.sweep.dir={sweep}"]
-    _run(args, cwd=tmp_path)
+    (sweep / "0").mkdir(parents=True)
+    (sweep / "0" / "metrics.json").write_text("{}")
+    OmegaConf.save(OmegaConf.create({"hydra": {"overrides": {"task": ["profile=test", "train.lr=1e-3"]},
+                                               "sweeper": {"params": None}}}), sweep / "multirun.yaml")
     before = {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()}
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
-    other = subprocess.run([*[sys.executable], str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-2",
+    other = subprocess.run([sys.executable, str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-2",
                             f"hydra.sweep.dir={sweep}"], cwd=tmp_path, env=env, capture_output=True, text=True,
                            timeout=120)
     assert other.returncode == 2
