@@ -9,8 +9,9 @@
 # benchmarks/layout.py: runs in ${paths.runs}/<profile>/<dataset>-<size>/<task>/<method>/ (where a
 # standalone benchmarks.train of the same config writes too), tables and plots in ${paths.results}
 # (results/ for the quick profile, results/<profile>/ for the others).
-# Train outputs are `persist: true`: DVC does not delete them before a rerun; the launcher keeps a
-# killed run's folder (same inputs → it resumes from checkpoints/last.pt) and clears any other.
+# Resume: the launcher trains in ${paths.runs}/.inprogress/… (outside every output, keyed by a
+# digest of the stage's deps and command) and moves the run into the output when it ends, so a
+# killed stage rerun with the same inputs continues from checkpoints/last.pt.
 # Commands run `sh benchmarks/stages/python` (the active venv, else .venv/, else `python`), so
 # `.venv/bin/dvc repro` works without activating the venv.
 vars:
@@ -126,8 +127,7 @@ stages:
     params:
       - params.yaml:      # all of it: the launcher forwards any changed key to the run
     outs:
-      - ${paths.runs}/${profile_name}/${item.dataset}-${dataset.size}/reconstruction/${item.method}:
-          persist: true   # resume after a crash: the launcher decides what to keep
+      - ${paths.runs}/${profile_name}/${item.dataset}-${dataset.size}/reconstruction/${item.method}
     metrics:
       - ${paths.results}/runs/reconstruction/${item.dataset}/${item.method}/metrics.json:
           cache: false
@@ -167,8 +167,7 @@ stages:
     params:
       - params.yaml:      # all of it: the launcher forwards any changed key to the run
     outs:
-      - ${paths.runs}/${profile_name}/${item.dataset}-${dataset.size}/super_resolution/${item.method}:
-          persist: true   # resume after a crash: the launcher decides what to keep
+      - ${paths.runs}/${profile_name}/${item.dataset}-${dataset.size}/super_resolution/${item.method}
     metrics:
       - ${paths.results}/runs/super_resolution/${item.dataset}/${item.method}/metrics.json:
           cache: false

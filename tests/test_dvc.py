@@ -81,11 +81,8 @@ def test_stage_structure():
         assert path.endswith("metrics.json") and opts["cache"] is False
         assert st["params"] == [{"params.yaml": None}], "train stages track all of params.yaml"
         assert f"conf/task/{task}.yaml" in st["deps"]
-        (out,) = st["outs"]
-        (path, opts), = out.items()
-        # the layout of benchmarks/layout.py, kept across reruns so that a killed run resumes
-        assert path == f"${{paths.runs}}/${{profile_name}}/${{item.dataset}}-${{dataset.size}}/{task}/${{item.method}}"
-        assert opts["persist"] is True
+        # the layout of benchmarks/layout.py (a killed run resumes from the launcher's .inprogress/)
+        assert st["outs"] == [f"${{paths.runs}}/${{profile_name}}/${{item.dataset}}-${{dataset.size}}/{task}/${{item.method}}"]
     rep = stages["report"]
     outs = {k: v for o in rep["outs"] for k, v in o.items()}
     plots = {k: v for o in rep["plots"] for k, v in o.items()}

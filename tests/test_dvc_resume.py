@@ -1,11 +1,11 @@
-"""A train stage killed under `dvc repro` (SIGKILL to DVC, the launcher and the training process)
+"""A train stage killed under `dvc exp run` (SIGKILL to DVC, the launcher and the training process)
 continues from its last checkpoint when the same command is run again, and ends with exactly the
-metrics of an uninterrupted run (train outputs are `persist: true`; the launcher keeps the folder
-of an unfinished run of the same inputs).
+metrics of an uninterrupted run (the launcher trains in runs/.inprogress/, outside the outputs DVC
+deletes or checks out, keyed by the stage's inputs, and moves the run into its output at the end).
 
 The pipeline is a copy of this repository's real dvc.yaml, conf/ and code in a temporary git repo
 (the venv linked in, not on PATH), with the small fixture dataset of tests/reliability_helpers.py
-as the stage's data; only that one train stage runs (`--single-item`).
+as the stage's data (recorded with `dvc commit`, so only the train stage runs).
 """
 from __future__ import annotations
 
@@ -48,25 +48,30 @@ def _pipeline(root: Path) -> dict:
     git = ["git", "-c", "user.email=test@example.invalid", "-c", "user.name=test"]
     subprocess.run(git + ["init", "-q"], cwd=root, check=True)
     subprocess.run(git + ["add", "-A"], cwd=root, check=True)
-    subprocess.run(git + ["commit", "-qm", "pipeline"], cwd=root, check=True)
     env = {k: v for k, v in os.environ.items() if k != "VIRTUAL_ENV"}
     env.update(DVC_NO_ANALYTICS="1", PYTHONDONTWRITEBYTECODE="1",
                PATH=os.pathsep.join(p for p in env.get("PATH", "").split(os.pathsep)
                                     if p and not (Path(p) / "dvc").exists()))
+    data_stages = [f"{s}@synth_face" for s in ("prepare", "parameterize", "hierarchy")]
+    subprocess.run([sys.executable, "-m", "dvc", "commit", "-f", "-q", *data_stages], cwd=root, env=env, check=True)
+    subprocess.run(git + ["add", "-A"], cwd=root, check=True)
+    subprocess.run(git + ["commit", "-qm", "pipeline"], cwd=root, check=True)
     return env
 
 
 def test_killed_dvc_run_resumes_on_the_same_command(tmp_path):
     root = tmp_path / "repo"
     env = _pipeline(root)
-    cmd = [sys.executable, "-m", "dvc", "repro", "--single-item", STAGE]
+    # DVC recomposes params.yaml from conf/ and -S on every `exp run` (hydra.enabled): the same -S as
+    # params.yaml was written with keeps the committed data stages up to date
+    cmd = [sys.executable, "-m", "dvc", "exp", "run", *(a for o in OVERRIDES for a in ("-S", o)), STAGE]
     run = root / "runs/test/synth_face-tiny/reconstruction/sis/seed2"
-    last = run / "checkpoints" / "last.pt"
+    work = root / "runs/.inprogress/test/synth_face-tiny/reconstruction"
     proc = subprocess.Popen(cmd, cwd=root, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             start_new_session=True)
     try:
         deadline = time.monotonic() + 240
-        while not last.exists():
+        while not (lasts := sorted(work.glob("sis-*/seed2/checkpoints/last.pt"))):
             assert proc.poll() is None, proc.communicate()[0].decode()[-3000:]
             assert time.monotonic() < deadline, "no checkpoint after 240 s"
             time.sleep(0.01)
@@ -76,15 +81,15 @@ def test_killed_dvc_run_resumes_on_the_same_command(tmp_path):
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+    (last,) = lasts
     assert load_checkpoint(last)["epoch"] == 1
-    assert not (run / "metrics.json").exists()
+    assert not (last.parent.parent / "metrics.json").exists() and not run.exists()
 
     res = subprocess.run(cmd, cwd=root, env=env, capture_output=True, text=True)
     assert res.returncode == 0, res.stdout[-3000:] + res.stderr[-3000:]
     assert "an unfinished run of the same inputs: resuming it" in res.stdout
     assert "resuming from" in (run / "train.log").read_text()
-    stamp = json.loads((run.parent / "launch.json").read_text())
-    assert stamp["status"] == "finished"
+    assert not work.exists()                             # moved into the stage's output
 
     full = train(compose_cfg(["dataset=synth_face", "method=sis", "task=reconstruction", *OVERRIDES,
                               f"paths.data={root / 'data'}"], out_dir=tmp_path / "full"))

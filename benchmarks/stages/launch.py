@@ -26,19 +26,21 @@ an error naming the keys. dvc.yaml lists the whole of params.yaml as a parameter
 stages and ``dataset``/``paths``/``profile_name`` for the data stages, so any change reruns them.
 
 Run folders follow the one layout of ``benchmarks/layout.py``: the train stage of
-``dataset=d method=m task=t`` owns ``<paths.runs>/<profile>/<d>-<size>/<t>/<m>/`` (a DVC output with
-``persist: true``) and trains into its ``seed<k>/`` (or, for ``seeds=[…]``, into the folder itself),
-exactly where a standalone ``python -m benchmarks.train`` of the same config writes. The run's
+``dataset=d method=m task=t`` owns ``<paths.runs>/<profile>/<d>-<size>/<t>/<m>/`` (a DVC output); the
+run is its ``seed<k>/`` (or, for ``seeds=[…]``, the folder itself),
+exactly where a standalone ``python -m benchmarks.train`` of the same config writes (the run is
+moved there when it ends, see below). The run's
 ``metrics.json`` is then copied to ``<paths.results>/runs/<t>/<d>/<m>/metrics.json`` (a git-tracked
 DVC metric; ``paths.results`` is ``results`` for the quick profile, ``results/<profile>`` otherwise).
 
-Resume under DVC: DVC would delete a stage's outputs before running it; the train outputs are
-``persist: true`` instead, and the launcher decides. It stamps ``launch.json`` in the folder (a
-digest of the stage's dependencies as dvc.yaml lists them — code, conf, data — and the command) and
-marks it finished when the run ends. Rerunning the stage on a folder whose stamp matches and is not
-finished (the run was killed) keeps it, and ``benchmarks.train`` continues from
-``checkpoints/last.pt`` (its own config check still refuses a checkpoint of another config). Any
-other folder (no stamp, other inputs, a finished run that DVC reruns) is removed first, as DVC would.
+Resume under DVC: ``dvc repro`` deletes a stage's outputs before running it and ``dvc exp run``
+checks the workspace's outputs out first, so a killed run's checkpoints must not be in a DVC
+output. The launcher trains in ``<paths.runs>/.inprogress/<profile>/<d>-<size>/<t>/<m>-<digest>/``,
+where ``digest`` is a sha256 of the stage's dependencies as dvc.yaml lists them (code, conf, data:
+their contents) and of the command; when the run ends the folder is renamed into the stage's output.
+Rerunning a killed stage with the same inputs finds its folder, and ``benchmarks.train`` continues
+from ``checkpoints/last.pt`` (its own config check still refuses a checkpoint of another config);
+work folders of the same stage with other inputs are removed.
 """
 from __future__ import annotations
 
@@ -61,7 +63,6 @@ CONF = REPO / "conf"
 MATRIX_GROUPS = ("dataset", "method", "task")
 STAGES = ("prepare", "parameterize", "hierarchy", "count_params", "train")
 DVC_YAML = REPO / "dvc.yaml"
-STAMP = "launch.json"
 
 
 # --------------------------------------------------------------------------------------------
@@ -379,7 +380,7 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
 
 
 # --------------------------------------------------------------------------------------------
-# resume under DVC (persist: true outputs, the launcher decides)
+# resume under DVC: train outside the outputs, move the run in when it ends
 # --------------------------------------------------------------------------------------------
 def stage_deps(item: Mapping[str, str], params: Mapping[str, Any], dvc_yaml: Path = DVC_YAML) -> list[str]:
     """The dependencies dvc.yaml lists for the item's train stage, ``${…}`` filled in."""
@@ -413,37 +414,49 @@ def inputs_digest(paths: Sequence[str], command: Sequence[str]) -> str:
     return h.hexdigest()
 
 
-def prepare_run_folder(folder: Path, digest: str) -> str:
-    """Keep ``folder`` when it holds an unfinished run of these inputs (→ 'resume'); otherwise remove
-    it, as DVC removes a stage's outputs (→ 'fresh'). Then stamp it as running."""
+WORK = ".inprogress"
+
+
+def work_dir(item: Mapping[str, str], cfg, digest: str) -> Path:
+    """Where the train stage trains: ``<runs>/.inprogress/<profile>/<dataset>-<size>/<task>/<method>-<digest>``,
+    outside every DVC output (``dvc repro`` deletes a stage's outputs before running it, and
+    ``dvc exp run`` checks the workspace's outputs out first), keyed by the stage's inputs."""
+    runs, profile, size = _item_layout(item, cfg)
+    return Path(runs) / WORK / profile / f"{item['dataset']}-{size}" / item["task"] / f"{item['method']}-{digest[:16]}"
+
+
+def prepare_work_dir(work: Path) -> str:
+    """Keep ``work`` when it exists (an unfinished run of these very inputs: 'resume'), remove the
+    work folders of this stage with other inputs (stale), and return 'fresh' or 'resume'."""
     import shutil
 
-    from data_pipelines.mesh_io import save_json
-
-    folder = Path(folder)
-    stamp = folder / STAMP
-    action = "fresh"
-    if folder.exists():
-        try:
-            prev = json.loads(stamp.read_text()) if stamp.is_file() else None
-        except ValueError:
-            prev = None
-        if prev and prev.get("inputs") == digest and prev.get("status") == "running":
-            action = "resume"
-            print(f"launch: {folder}: an unfinished run of the same inputs: resuming it", flush=True)
-        else:
-            why = ("no launch stamp" if prev is None else
-                   "its run finished" if prev.get("inputs") == digest else "its run had other inputs")
-            print(f"launch: {folder}: {why}; removing it (DVC reruns this stage from scratch)", flush=True)
-            shutil.rmtree(folder) if folder.is_dir() else folder.unlink()
-    save_json(stamp, {"inputs": digest, "status": "running"})
-    return action
+    work = Path(work)
+    stem = work.name[: -len(work.name.rsplit("-", 1)[-1]) - 1]
+    if work.parent.is_dir():
+        for other in sorted(work.parent.glob(f"{stem}-*")):
+            if other != work and other.is_dir():
+                print(f"launch: {other}: an unfinished run of other inputs; removing it", flush=True)
+                shutil.rmtree(other)
+    if work.is_dir():
+        print(f"launch: {work}: an unfinished run of the same inputs: resuming it", flush=True)
+        return "resume"
+    return "fresh"
 
 
-def finish_run_folder(folder: Path, digest: str) -> None:
-    from data_pipelines.mesh_io import save_json
+def finish_work_dir(work: Path, out: Path) -> None:
+    """Move the finished run into the stage's DVC output (one rename on the same file system)."""
+    import os
+    import shutil
 
-    save_json(Path(folder) / STAMP, {"inputs": digest, "status": "finished"})
+    out = Path(out)
+    if out.exists():
+        shutil.rmtree(out) if out.is_dir() else out.unlink()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(work, out)
+    parent = Path(work).parent
+    while parent.name != WORK and parent.is_dir() and not any(parent.iterdir()):
+        parent.rmdir()
+        parent = parent.parent
 
 
 def parse_item(tokens: Sequence[str]) -> dict[str, str]:
@@ -473,19 +486,24 @@ def main(argv: Sequence[str] | None = None) -> int:
         raise UserError("launch: dataset=<name> is required")
     params = load_params(args.params)
     cmd, cfg = build_command(args.stage, item, params)
-    print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
     if args.dry_run:
+        print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
         return 0
     if args.stage == "train":
-        folder = method_dir(item, cfg)
+        out = method_dir(item, cfg)
         digest = inputs_digest(stage_deps(item, params), ["python", *cmd[1:]])
-        prepare_run_folder(folder, digest)
+        work = work_dir(item, cfg, digest)
+        prepare_work_dir(work)
+        leaf = run_dir(item, cfg).relative_to(out)
+        cmd = [*cmd[:-1], f"hydra.run.dir={work / leaf}"]
+        print(f"launch: training in {work / leaf} (moved to {out} when it ends)", flush=True)
+    print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
     rc = subprocess.call(cmd)
     if rc != 0:
         return rc
     if args.stage == "train":
+        finish_work_dir(work, out)
         print(f"published {publish_metrics(item, cfg)}")
-        finish_run_folder(folder, digest)
     if args.stage == "count_params":
         path = params_dir(item, cfg) / "params.json"
         if not path.is_file() or not isinstance(json.loads(path.read_text()), list):
