@@ -157,14 +157,16 @@ def _get(d: Mapping, keys: Sequence[str]):
 
 def discover_runs(root: Path) -> list[RunRecord]:
     """Every run under ``root``: each folder with a ``metrics.json``, except the seed folders a
-    multi-seed run aggregates (``<run>/seed<k>/`` with k in its ``seeds``) and Hydra sweep jobs
-    (folders under a ``multirun.yaml``: ``--sweeps`` reports those). Sorted by path."""
+    multi-seed run aggregates (``<run>/seed<k>/`` with k in its ``seeds``), Hydra sweep jobs
+    (folders under a ``multirun.yaml``: ``--sweeps`` reports those) and hidden folders (``.hydra``,
+    ``.inprogress``: DVC-launched runs not finished yet). Sorted by path."""
     root = Path(root)
     if not root.is_dir():
         raise UserError(f"{root}: runs folder not found")
+    # hidden folders (.hydra, the DVC launcher's unfinished .inprogress/ runs) hold no finished run
     paths = sorted(p for p in root.rglob("metrics.json")
-                   if ".hydra" not in p.parts and not any((q / "multirun.yaml").is_file() for q in p.parents
-                                                          if q == root or root in q.parents))
+                   if not any(part.startswith(".") for part in p.relative_to(root).parts)
+                   and not any((q / "multirun.yaml").is_file() for q in p.parents if q == root or root in q.parents))
     found = []
     for path in paths:
         metrics = _read_json(path)

@@ -208,6 +208,8 @@ def test_discover_runs_reads_labels_and_skips_aggregated_seeds(tmp_path):
     m.update(dataset="synth_face", size="small", method="sis", task="reconstruction", profile="quick", seed=None,
              seeds=[2, 3])
     save_json(agg / "metrics.json", m)
+    unfinished = tmp_path / "runs" / ".inprogress" / "quick" / "synth_face-small" / "reconstruction" / "sis-0123" / "seed2"
+    save_json(unfinished / "metrics.json", m)        # a DVC-launched multi-seed run half-way: not a run yet
     records = rep.discover_runs(tmp_path / "runs")
     sis = [r for r in records if r.key == ("reconstruction", "synth_face", "sis")]
     assert [(r.seeds, r.seed, r.path) for r in sis] == [((2, 3), None, agg)]
