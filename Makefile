@@ -26,11 +26,19 @@ perf: $(STAMP)  ## performance suite → results/perf.{json,md}
 clean:
 	rm -rf $(VENV) data runs
 
-# DVC pipeline (dvc.yaml). Its commands call `python`, so the venv goes first on PATH.
-.PHONY: params pipeline report
+# DVC pipeline (dvc.yaml), through benchmarks/stages/dvc: the venv's dvc with its bin/ first on
+# PATH (DVC starts queue workers as `dvc` from PATH), whether or not the venv is activated.
+DVC := sh benchmarks/stages/dvc
+.PHONY: params pipeline report queue exp-show
 params: $(STAMP)  ## regenerate params.yaml from conf/ (commit it with any change to conf/ defaults)
 	$(BIN)/python -m benchmarks.stages.launch params
 pipeline: $(STAMP)  ## dvc repro: data → train matrix → results/ (quick profile by default)
-	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/dvc repro
-report: $(STAMP)  ## results/ from the existing runs/ (no training)
-	$(BIN)/python -m benchmarks.report --runs runs --out results --data data --size $$($(BIN)/python -c "import yaml; print(yaml.safe_load(open('params.yaml'))['dataset']['size'])")
+	$(DVC) repro
+report: $(STAMP)  ## results/ from the quick profile's runs (runs/quick/, every run found there; no training)
+	$(BIN)/python -m benchmarks.report --runs runs/quick --out results --data data
+queue: $(STAMP)  ## run the queued experiments (dvc queue start; waits until a worker runs)
+	$(DVC) queue start
+# `dvc exp show` lists every composed param (over a thousand columns): this prints one line per
+# experiment × run with profile, seed, epochs, the main metrics and the overrides it was run with.
+exp-show: $(STAMP)  ## readable `dvc exp show` (EXP_SHOW_ARGS='--metrics l2_mm_mean,dense_l2_mm --all')
+	PATH="$(CURDIR)/$(BIN):$$PATH" $(BIN)/python -m benchmarks.stages.exps $(EXP_SHOW_ARGS)

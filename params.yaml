@@ -5,6 +5,8 @@ profile_name: quick
 sphere_map: auto
 paths:
   data: data
+  runs: runs
+  results: results
   prepared: data/prepared/synth_face-small
   sphere: data/sphere/synth_face-small
   hierarchy: data/hierarchy/synth_face-small

@@ -80,14 +80,22 @@ def plot_points_curves(df: pd.DataFrame, methods: Sequence[str], stem: Path, tit
 
 def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
                metric: str = "l2_mm_mean") -> list[Path]:
-    """Sweep overview: ``metric`` vs the first swept key, one line per combination of the others."""
+    """Sweep overview: ``metric`` vs the first swept key, one line per combination of the others;
+    error bars: the 95 % CI over test meshes (``l2_mm_ci95``) where the metric is ``l2_mm_mean``."""
     fig, ax = plt.subplots(figsize=(6.0, 4.0))
     ok = df[df.get("status", "ok") == "ok"] if "status" in df else df
+    ci_col = "l2_mm_ci95" if metric == "l2_mm_mean" and "l2_mm_ci95" in df else None
+
+    def yerr(g):
+        if ci_col is None:
+            return None
+        ci = g[ci_col].astype(float).to_numpy()
+        return np.where(np.isfinite(ci), ci, 0.0)
     ylabel = {"l2_mm_mean": "L2 error (mm)", "test_set_inference_s": "test-set inference time (s)"}.get(metric, metric)
     if ok.empty or metric not in ok:
         ax.text(0.5, 0.5, "no finished jobs", ha="center", va="center", transform=ax.transAxes, color="red")
     elif not swept:
-        ax.bar(ok["job"].astype(str), ok[metric].astype(float))
+        ax.bar(ok["job"].astype(str), ok[metric].astype(float), yerr=yerr(ok), capsize=3)
         ax.set_xlabel("job")
     else:
         x, others = swept[0], list(swept[1:])
@@ -99,10 +107,10 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
             label = ", ".join(f"{k}={v}" for k, v in zip(others, key)) or metric
             if numeric:
                 g = g.assign(_x=pd.to_numeric(g[x])).sort_values("_x")
-                ax.plot(g["_x"], g[metric].astype(float), marker="o", label=label)
+                ax.errorbar(g["_x"], g[metric].astype(float), yerr=yerr(g), marker="o", capsize=3, label=label)
             else:
-                ax.plot([cats.index(v) for v in g[x].astype(str)], g[metric].astype(float), marker="o",
-                        linestyle="none", label=label)
+                ax.errorbar([cats.index(v) for v in g[x].astype(str)], g[metric].astype(float), yerr=yerr(g),
+                            marker="o", capsize=3, linestyle="none", label=label)
         if not numeric:
             ax.set_xticks(range(len(cats)), cats, rotation=30, ha="right")
         else:
@@ -117,7 +125,10 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
             ax.legend(fontsize=8)
     ax.set_ylabel(ylabel)
     n_missing = int((df["status"] != "ok").sum()) if "status" in df else 0
-    ax.set_title(f"sweep {name}: {ylabel} per job" + (f"\n({n_missing} of {len(df)} jobs missing metrics.json)" if n_missing else ""))
+    profiles = sorted({str(p) for p in df.get("profile", []) if isinstance(p, str) and p})
+    notes = [f"{', '.join(profiles)} profile" if profiles else "", "error bars: 95 % CI over test meshes" if ci_col else ""]
+    ax.set_title(f"sweep {name}: {ylabel} per job" + (f" ({'; '.join(n for n in notes if n)})" if any(notes) else "")
+                 + (f"\n({n_missing} of {len(df)} jobs missing metrics.json)" if n_missing else ""), fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, stem)
@@ -166,7 +177,9 @@ def plot_qualitative(entries: Mapping[str, Mapping[str, Mapping[str, np.ndarray]
                      methods: Sequence[str], stem: Path, missing_note: Sequence[str] = ()) -> list[Path]:
     """Per-vertex error maps (mm) of one test mesh: per dataset a row [ground truth, method…].
 
-    ``entries[dataset][method]`` = {"pred": (V,3) m, "target": (V,3) m, "faces": (F,3)} or None.
+    ``entries[dataset][method]`` = {"pred": (V,3) m, "target": (V,3) m, "faces": (F,3)} or None,
+    optionally ``points`` (nominal input size), ``actual_points`` (the count used on this template:
+    nominal × V / nominal_vertices, from the run's metrics.json) and ``profile`` (the title says it).
     Colour scale shared per row (0 … 99th percentile over the row's methods).
     """
     datasets = list(entries)
@@ -198,12 +211,20 @@ def plot_qualitative(entries: Mapping[str, Mapping[str, Mapping[str, np.ndarray]
                         va="center", color="red", transform=ax.transAxes, fontsize=9)
                 continue
             render_mesh(ax, it["pred"], it["faces"], vertex_to_face(errs[m], it["faces"]), cmap="inferno", norm=norm)
-            pts = it.get("points")
-            pts_txt = f", {int(pts)} input points" if pts is not None and int(pts) > 0 else ""
+            pts, actual = it.get("points"), it.get("actual_points")
+            pts_txt = ""
+            if actual is not None and int(actual) > 0:     # the count the model saw, with the nominal one
+                pts_txt = f", {int(actual)} input points" + (f" ({int(pts)} nominal)" if pts is not None else "")
+            elif pts is not None and int(pts) > 0:
+                pts_txt = f", {int(pts)} input points (nominal)"
             ax.set_title(f"{METHOD_LABELS.get(m, m)}{pts_txt}\nmean error {errs[m].mean():.3f} mm", fontsize=9)
         sm = plt.cm.ScalarMappable(norm=norm, cmap="inferno")
         fig.colorbar(sm, ax=list(row), shrink=0.85, label="per-vertex L2 error (mm)\n(scale clipped at the 99th pct.)")
     title = "Qualitative super-resolution: per-vertex error on the predicted mesh"
+    profiles = sorted({str(it["profile"]) for items in entries.values() for it in items.values()
+                       if it is not None and it.get("profile")})
+    if profiles:
+        title += f" ({', '.join(profiles)} profile)"
     if missing_note:
         title += "\n(missing: " + ", ".join(missing_note) + ")"
     fig.suptitle(title, fontsize=11)

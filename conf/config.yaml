@@ -23,6 +23,10 @@ sphere_map: auto
 
 paths:
   data: data
+  # Run folders (benchmarks/layout.py): <runs>/<profile>/<dataset>-<size>/<task>/<method>/seed<k>/
+  runs: runs
+  # The report's tables and plots; the quick profile (committed) writes results/ itself.
+  results: results/${profile_name}
   prepared: ${paths.data}/prepared/${dataset.name}-${dataset.size}
   sphere: ${paths.data}/sphere/${dataset.name}-${dataset.size}
   hierarchy: ${paths.data}/hierarchy/${dataset.name}-${dataset.size}
@@ -64,9 +68,13 @@ eval:
 
 hydra:
   run:
-    dir: runs/${profile_name}/${dataset.name}-${dataset.size}/${task.name}/${hydra:runtime.choices.method}/seed${seed}
+    # benchmarks/layout.py: seed<k>/ for one seed; a multi-seed run (seeds=[…]) is the method folder itself
+    dir: ${paths.runs}/${profile_name}/${dataset.name}-${dataset.size}/${task.name}/${hydra:runtime.choices.method}/${seed_folder:${seed},${seeds}}
   sweep:
     dir: runs/sweeps/${hydra.job.config_name}
     subdir: ${hydra.job.num}
   job:
     chdir: false
+  callbacks:
+    refuse_other_sweep:   # a multirun into another sweep's folder: refused before multirun.yaml is rewritten
+      _target_: benchmarks.sweep_guard.RefuseOtherSweep

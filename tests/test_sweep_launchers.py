@@ -21,7 +21,7 @@ def _run(args, cwd, timeout=120):
 
 
 def test_sweep_config_composes_with_the_real_entry_point(tmp_path):
-    p = _run(["-m", "benchmarks.train", "+experiment=sweep_sis_lr_latent", "hydra/launcher=joblib",
+    p = _run(["-m", "benchmarks.train", "+experiment=sweep_sis_lr_latent", "hydra/launcher=local_joblib",
               "--cfg", "hydra"], cwd=REPO)
     assert "runs/sweeps/sweep_sis_lr_latent" in p.stdout
     assert "train.lr: 1e-3,3e-4" in p.stdout and "method.latent: 32,64" in p.stdout
@@ -31,7 +31,7 @@ def test_sweep_config_composes_with_the_real_entry_point(tmp_path):
 def test_two_job_sweep_with_joblib(tmp_path):
     sweep = tmp_path / "sweep"
     _run([str(APP), "-m", "+experiment=sweep_sis_lr_latent", "profile=test", "method.latent=8",
-          "hydra/launcher=joblib", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+          "hydra/launcher=local_joblib", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
     jobs = sorted(p for p in sweep.iterdir() if p.is_dir() and p.name.isdigit())
     assert [j.name for j in jobs] == ["0", "1"]
     lrs = set()
@@ -48,8 +48,44 @@ def test_two_job_sweep_with_joblib(tmp_path):
 def test_one_job_through_submitit_local(tmp_path):
     pytest.importorskip("submitit")
     sweep = tmp_path / "sweep"
-    _run([str(APP), "-m", "profile=test", "train.epochs=1", "hydra/launcher=submitit_local",
+    _run([str(APP), "-m", "profile=test", "train.epochs=1", "hydra/launcher=local_submitit",
           "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
     m = json.loads((sweep / "0" / "metrics.json").read_text())
     assert m["epochs_trained"] == 1
     assert any((sweep / ".submitit").iterdir())
+
+
+def test_other_sweep_into_the_same_folder_is_refused_before_multirun_yaml_changes(tmp_path):
+    """A second, different multirun into a sweep folder: one error line, exit 2, multirun.yaml and
+    the jobs untouched (benchmarks/sweep_guard.py)."""
+    from omegaconf import OmegaConf
+
+    sweep = tmp_path / "sweep"
+    (sweep / "0").mkdir(parents=True)
+    (sweep / "0" / "metrics.json").write_text("{}")
+    OmegaConf.save(OmegaConf.create({"hydra": {"overrides": {"task": ["profile=test", "train.lr=1e-3"]},
+                                               "sweeper": {"params": None}}}), sweep / "multirun.yaml")
+    before = {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()}
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    other = subprocess.run([sys.executable, str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-2",
+                            f"hydra.sweep.dir={sweep}"], cwd=tmp_path, env=env, capture_output=True, text=True,
+                           timeout=120)
+    assert other.returncode == 2
+    assert other.stderr.strip().splitlines()[-1].startswith(f"error: {sweep / 'multirun.yaml'}: holds another sweep")
+    assert {p: p.read_bytes() for p in sweep.rglob("*") if p.is_file()} == before
+
+
+def test_the_same_sweep_again_is_allowed(tmp_path):
+    """Rerunning the same sweep (e.g. after killed jobs) goes on; a different one stops (exit 2)."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.sweep_guard import RefuseOtherSweep
+
+    def cfg(lr):
+        return OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "sweeper": {"params": None},
+                                           "overrides": {"task": ["profile=test", f"train.lr={lr}"]}}})
+    OmegaConf.save(cfg("1e-3"), tmp_path / "multirun.yaml")
+    RefuseOtherSweep().on_multirun_start(cfg("1e-3"))
+    with pytest.raises(SystemExit) as exc:
+        RefuseOtherSweep().on_multirun_start(cfg("1e-2"))
+    assert exc.value.code == 2
