@@ -36,6 +36,10 @@ eval:
   - 500
   - 1000
   - 1500
+  sr_repeats: 4
+  converged:
+    window: 0.2
+    min_rel_improvement: 0.02
   dense: true
   dense_levels: 1
   dense_max_meshes: 64

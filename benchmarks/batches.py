@@ -56,18 +56,53 @@ class BatchMaker:
         return x * self.std + self.mean if self.normalize else x
 
     # batches --------------------------------------------------------------------------------
-    def make(self, x_m: np.ndarray, rng: np.random.Generator | None = None, n_points: int | None = None) -> dict[str, Any]:
-        """``x_m`` (B,V,3) metres → batch dict (SR needs ``rng`` and the actual ``n_points``)."""
+    def make(self, x_m: np.ndarray, rng: np.random.Generator | None = None, n_points: int | None = None,
+             inputs: "tuple[Any, np.ndarray | None] | None" = None) -> dict[str, Any]:
+        """``x_m`` (B,V,3) metres → batch dict (SR needs ``rng`` and the actual ``n_points``, or
+        ``inputs`` = (SRSample, noise (B,S,3) metres or None) drawn beforehand, see ``paired_inputs``)."""
         xm = torch.as_tensor(np.asarray(x_m, dtype=np.float32), device=self.device)
         batch: dict[str, Any] = {"x": self.to_model(xm)}
         if self.sr:
-            assert rng is not None and n_points is not None
-            s = self.sampler.sample(n_points, xm.shape[0], rng, subset=self.subset)
+            if inputs is not None:
+                s, noise = inputs
+            else:
+                assert rng is not None and n_points is not None
+                s = self.sampler.sample(n_points, xm.shape[0], rng, subset=self.subset)
+                noise = (rng.normal(0.0, self.noise_m, size=(xm.shape[0], s.sample_ids.shape[1], 3))
+                         if self.noise_m > 0 else None)
             ids = torch.as_tensor(np.asarray(s.sample_ids), dtype=torch.long, device=self.device)  # (B,S)
             pts = torch.gather(xm, 1, ids[..., None].expand(-1, -1, 3))
-            if self.noise_m > 0:
-                noise = rng.normal(0.0, self.noise_m, size=tuple(pts.shape)).astype(np.float32)
-                pts = pts + torch.as_tensor(noise, device=self.device)
+            if noise is not None:
+                pts = pts + torch.as_tensor(np.asarray(noise, dtype=np.float32), device=self.device)
             batch["points_xyz"] = self.to_model(pts, ids) if self.normalize else pts
             batch["sr"] = s.to_torch(self.device)
         return batch
+
+
+# -- paired evaluation inputs (issue 10) --------------------------------------------------------
+SPLIT_CODES = {"train": 0, "val": 1, "test": 2}
+_SR_TAG = 0x5352   # "SR": keeps these streams apart from the training draws ([seed, epoch, step, 1])
+
+
+def sr_input_rng(seed: int, split: str, mesh: int, repeat: int, nominal_points: int) -> np.random.Generator:
+    """The generator of one evaluation input: it depends only on (seed, split, mesh index in the
+    split, repeat, nominal point count), so every method is scored on exactly the same subsets."""
+    return np.random.default_rng([int(seed), _SR_TAG, SPLIT_CODES[split], int(mesh), int(repeat), int(nominal_points)])
+
+
+def paired_inputs(bm: BatchMaker, seed: int, split: str, rows: np.ndarray, repeat: int, nominal_points: int,
+                  n_points: int) -> tuple[Any, np.ndarray | None]:
+    """(SRSample of the meshes ``rows``, one subset each, noise (B,S,3) metres or None) for ``BatchMaker.make``."""
+    from data_pipelines.sampling import SRSample
+
+    samples, noises = [], []
+    for i in np.asarray(rows, dtype=np.int64):
+        rng = sr_input_rng(seed, split, int(i), repeat, nominal_points)
+        s = bm.sampler.sample(n_points, 1, rng, subset="per_mesh")
+        samples.append(s)
+        if bm.noise_m > 0:
+            noises.append(rng.normal(0.0, bm.noise_m, size=(1, s.sample_ids.shape[1], 3)))
+    s0 = samples[0]
+    stacked = SRSample(np.concatenate([s.sample_ids for s in samples]), s0.part_offsets,
+                       np.concatenate([s.tri for s in samples]), np.concatenate([s.bary for s in samples]), s0.query_ids)
+    return stacked, (np.concatenate(noises) if noises else None)

@@ -18,7 +18,7 @@ from omegaconf import DictConfig
 from tqdm import tqdm
 
 from benchmarks import metrics as M
-from benchmarks.batches import BatchMaker, actual_points, is_sr
+from benchmarks.batches import BatchMaker, actual_points, is_sr, paired_inputs
 from benchmarks.rundata import RunData, build_context, load_run_data
 from benchmarks.runtime import (
     config_diff,
@@ -154,6 +154,12 @@ def check_run_data(out: Path, data: RunData) -> None:
                         "hydra.run.dir (or out_dir) or delete that folder")
 
 
+def test_split_id(data: RunData) -> str:
+    """What the test meshes are: the prepared test split's sha256 (manifest), so that comparisons
+    can refuse runs scored on different test sets."""
+    return str((data.manifest.get("files") or {}).get("test.npy", ""))
+
+
 def labels(cfg: DictConfig, data: RunData) -> dict[str, Any]:
     return {
         "dataset": str(cfg.dataset.name),
@@ -173,22 +179,44 @@ def _chunks(n: int, size: int):
     return [np.arange(i, min(i + size, n)) for i in range(0, n, size)]
 
 
-def predict(model, bm: BatchMaker, X, cfg: DictConfig, n_points: int | None, seed_key, desc: str, progress: bool):
-    """Metre predictions on split array ``X`` plus the model-space batches (kept for timing)."""
+def predict(model, bm: BatchMaker, X, cfg: DictConfig, n_points: int | None, desc: str, progress: bool,
+            split: str = "test", repeat: int = 0, n_nominal: int | None = None, cache: dict | None = None):
+    """Metre predictions on split array ``X`` plus the model-space batches (kept for timing).
+
+    Super-resolution: mesh i of ``split`` gets its own input subset, drawn by
+    ``batches.sr_input_rng(seed, split, i, repeat, n_nominal)`` (paired across methods). ``cache``
+    (a dict) keeps the drawn inputs between calls (validation every epoch).
+    """
     batches, preds = [], []
     with torch.no_grad():
         for bi, idx in enumerate(tqdm(_chunks(len(X), int(cfg.eval.batch_size)), desc=desc, disable=not progress, file=sys.stderr, leave=False)):
-            rng = np.random.default_rng([int(cfg.seed), *seed_key, bi]) if bm.sr else None
-            b = bm.make(np.asarray(X[idx]), rng, n_points)
+            inputs = None
+            if bm.sr:
+                key = (split, repeat, n_nominal, bi)
+                inputs = cache.get(key) if cache is not None else None
+                if inputs is None:
+                    inputs = paired_inputs(bm, int(cfg.seed), split, idx, repeat, int(n_nominal), int(n_points))
+                    if cache is not None:
+                        cache[key] = inputs
+            b = bm.make(np.asarray(X[idx]), None, n_points, inputs=inputs)
             batches.append(b)
             preds.append(bm.to_metres(model(b)).double().cpu().numpy())
     return np.concatenate(preds), batches
 
 
-def score(model, bm: BatchMaker, X, cfg: DictConfig, n_nominal: int | None, seed_key, desc: str, progress=False):
+def score(model, bm: BatchMaker, X, cfg: DictConfig, n_nominal: int | None, desc: str, progress=False,
+          split: str = "test", repeat: int = 0, cache: dict | None = None):
+    """(per-mesh L2 mm, batches, metre predictions) for one draw (``repeat``) of the inputs."""
     n = actual_points(n_nominal, bm.data) if n_nominal else None
-    pred, batches = predict(model, bm, X, cfg, n, seed_key, desc, progress)
+    pred, batches = predict(model, bm, X, cfg, n, desc, progress, split, repeat, n_nominal, cache)
     return M.l2_mm_per_mesh(pred, np.asarray(X, dtype=np.float64)), batches, pred
+
+
+def sr_repeats(cfg: DictConfig) -> int:
+    r = int(cfg.eval.get("sr_repeats", 1) or 1)
+    if r < 1:
+        raise UserError(f"eval: field 'sr_repeats' must be ≥ 1, got {r}")
+    return r
 
 
 def dense_error(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, pred_m: np.ndarray, ctx=None) -> dict[str, Any]:
@@ -232,8 +260,8 @@ def _decode_dense(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, sel,
     n_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
     with torch.no_grad():
         for bi, idx in enumerate(_chunks(len(sel), int(cfg.eval.batch_size))):
-            rng = np.random.default_rng([int(cfg.seed), 7, bi]) if bm.sr else None
-            batch = bm.make(np.asarray(X[sel[idx]]), rng, n_pts)
+            inputs = paired_inputs(bm, int(cfg.seed), "test", sel[idx], 0, int(cfg.task.points), n_pts) if bm.sr else None
+            batch = bm.make(np.asarray(X[sel[idx]]), None, n_pts, inputs=inputs)
             qb = dict(query)
             if bm.sr:
                 s = batch["sr"]
@@ -270,27 +298,46 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
     res: dict[str, Any] = {"n_test": int(len(X)), "n_vertices": int(data.n_vertices)}
     res.update(param_counts(model))
     res["continuous"] = bool(getattr(model, "continuous", False))
+    part_names = data.manifest.get("part_names") or None
     if bm.sr:
-        main = int(cfg.task.points)
-        by_points, by_points_median, by_points_per_mesh = {}, {}, {}
-        main_err = main_batches = main_pred = None
+        # paired, deterministic inputs: sr_repeats draws per test mesh and point count; per-mesh
+        # errors are the means over the repeats (issue 10)
+        main, repeats = int(cfg.task.points), sr_repeats(cfg)
+        by_points, by_points_median, by_points_per_mesh, by_points_repeats = {}, {}, {}, {}
+        main_err = main_batches = main_pred = by_part = None
         for n in sorted({*map(int, cfg.eval.sr_points), main}):
-            err, batches, pred = score(model, bm, X, cfg, n, (n,), f"eval {n} pts", progress)
+            errs = []
+            for r in range(repeats):
+                err, batches, pred = score(model, bm, X, cfg, n, f"eval {n} pts #{r + 1}/{repeats}", progress, "test", r)
+                errs.append(err)
+                if n == main:
+                    if r == 0:
+                        main_batches, main_pred = batches, pred   # timing and the qualitative figure: draw 0
+                    if len(X):
+                        bp = M.l2_mm_by_part(pred, np.asarray(X, dtype=np.float64), data.part, part_names)
+                        by_part = bp if by_part is None else {k: by_part[k] + bp[k] for k in bp}
+            err = np.mean(errs, axis=0)
             by_points[str(n)] = float(err.mean())
             by_points_median[str(n)] = float(np.median(err))
             by_points_per_mesh[str(n)] = [float(e) for e in err]
+            by_points_repeats[str(n)] = [float(e.mean()) for e in errs]
             if n == main:
-                main_err, main_batches, main_pred = err, batches, pred
+                main_err = err
         res["l2_mm_by_points"] = {k: by_points[k] for k in map(str, cfg.eval.sr_points)}
         res["l2_mm_by_points_median"] = {k: by_points_median[k] for k in map(str, cfg.eval.sr_points)}
         res["l2_mm_per_mesh_by_points"] = {k: by_points_per_mesh[k] for k in map(str, cfg.eval.sr_points)}
+        res["l2_mm_by_points_repeats"] = {k: by_points_repeats[k] for k in map(str, cfg.eval.sr_points)}
         res["points"] = {str(n): actual_points(int(n), data) for n in cfg.eval.sr_points}
+        res["sr_inputs"] = {"draw": "per_mesh", "seed": int(cfg.seed), "repeats": repeats,
+                            "noise_mm": float(cfg.task.get("noise", 0.0) or 0.0)}
+        if by_part is not None:
+            res["l2_mm_by_part"] = {k: v / repeats for k, v in by_part.items()}
     else:
-        main_err, main_batches, main_pred = score(model, bm, X, cfg, None, (), "eval", progress)
+        main_err, main_batches, main_pred = score(model, bm, X, cfg, None, "eval", progress)
+        if len(X):
+            res["l2_mm_by_part"] = M.l2_mm_by_part(main_pred, np.asarray(X, dtype=np.float64), data.part, part_names)
+    res["test_split"] = test_split_id(data)
     res.update(M.summarize_l2(main_err))
-    if len(X):
-        res["l2_mm_by_part"] = M.l2_mm_by_part(main_pred, np.asarray(X, dtype=np.float64), data.part,
-                                               data.manifest.get("part_names") or None)
     if out is not None and len(X):
         write_qualitative(Path(out) / "qualitative.npz", main_pred[0], np.asarray(X[0], dtype=np.float64), data.F,
                           int(cfg.task.points) if bm.sr else -1)

@@ -80,12 +80,12 @@ def t_quantile_975(dof: int) -> float:
     return float(stats.t.ppf(0.975, dof))
 
 
-def mean_ci95(values: Iterable[float]) -> tuple[float, float]:
-    """Mean and half-width of the 95 % t confidence interval (half-width 0 for a single value)."""
+def mean_ci95(values: Iterable[float]) -> tuple[float, float | None]:
+    """Mean and half-width of the 95 % t confidence interval (None for a single value: n/a, not 0)."""
     a = np.asarray(list(values), dtype=np.float64)
     m = float(a.mean())
     if len(a) < 2:
-        return m, 0.0
+        return m, None
     return m, float(t_quantile_975(len(a) - 1) * a.std(ddof=1) / math.sqrt(len(a)))
 
 
@@ -96,14 +96,27 @@ def ci_key(key: str) -> str:
     return key + "_ci95"
 
 
+# labels of one seed's evaluation: copied when equal, else kept as the per-seed list
+PER_SEED_KEYS = ("seed", "sr_inputs", "test_split", "best_epoch", "epochs_trained", "steps_trained")
+
+
+def _num_list(x) -> bool:
+    return isinstance(x, list) and bool(x) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in x)
+
+
 def aggregate_seeds(per_seed: list[dict]) -> dict:
-    """Combine per-seed metrics: numbers → mean + ``*_ci95``; dicts of numbers → per key; per-mesh
-    lists → element-wise mean; anything else (labels) must agree and is copied."""
+    """Combine per-seed metrics: numbers → mean + ``*_ci95`` (None for one seed); dicts of numbers →
+    per key; per-mesh lists (also inside dicts) → element-wise mean; ``converged`` → all seeds
+    converged; anything else (labels) must agree and is copied (a list of the values if not)."""
     out: dict = {}
     first = per_seed[0]
     for key, v0 in first.items():
         vals = [m.get(key) for m in per_seed]
-        if isinstance(v0, bool) or isinstance(v0, str) or v0 is None:
+        if key == "converged":
+            out[key] = None if any(v is None for v in vals) else all(bool(v) for v in vals)
+        elif key in PER_SEED_KEYS:
+            out[key] = v0 if all(v == v0 for v in vals) else vals
+        elif isinstance(v0, bool) or isinstance(v0, str) or v0 is None:
             out[key] = v0 if all(v == v0 for v in vals) else vals
         elif isinstance(v0, (int, float)):
             if key.endswith("_params") or key == "seed":
@@ -117,6 +130,9 @@ def aggregate_seeds(per_seed: list[dict]) -> dict:
                 out[key][k], out[ci_key(key)][k] = mean_ci95([m[key][k] for m in per_seed])
         elif isinstance(v0, list) and v0 and all(isinstance(x, (int, float)) for x in v0):
             out[key] = [float(x) for x in np.mean(np.asarray(vals, dtype=np.float64), axis=0)]
+        elif isinstance(v0, dict) and v0 and all(_num_list(x) for x in v0.values()):
+            out[key] = {k: [float(x) for x in np.mean(np.asarray([m[key][k] for m in per_seed], dtype=np.float64), axis=0)]
+                        for k in v0}
         else:
             out[key] = v0
     return out

@@ -29,6 +29,7 @@ METHOD_LABELS = {
     "sis": "SIS",
     "sis_local": "SIS (local)",
     "sis_wo_fusion": "SIS w/o fusion",
+    "sis_wo_fusion_matched": "SIS w/o fusion (budget-matched)",
     "bci": "BCI",
 }
 

@@ -26,7 +26,7 @@ from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import save_json
 from methods import build_method
 
-METHODS = ("sis", "sis_local", "sis_wo_fusion", "lsa_small", "feastnet", "tdeform", "bci")
+METHODS = ("sis", "sis_local", "sis_wo_fusion", "sis_wo_fusion_matched", "lsa_small", "feastnet", "tdeform", "bci")
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
 

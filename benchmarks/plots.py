@@ -27,6 +27,7 @@ METHOD_STYLE = {
     "sis_local": dict(color="tab:blue", marker="o"),
     "sis_wo_fusion": dict(color="tab:orange", marker="s", linestyle="--"),
     "bci": dict(color="tab:gray", marker="^", linestyle=":"),
+    "sis_wo_fusion_matched": dict(color="tab:red", marker="D", linestyle="-."),
 }
 
 

@@ -9,6 +9,7 @@ Run folder (``hydra.run.dir``, or ``out_dir`` when set):
     run.json                config fingerprint + status (running | finished)
     checkpoints/last.pt     after every epoch: model, optimiser, scheduler, RNG states, history
     checkpoints/best.pt     model with the lowest validation L2 so far
+    dvclive/                learning curves (DVCLive; benchmarks/curves.py): train_loss, val_l2_mm, lr, epoch_s
     metrics.json            results (no wall time except keys ending in _s, no paths, no machine)
     timing.json             inference timing protocol details, per-epoch times, device, threads, versions
 
@@ -32,6 +33,7 @@ from tqdm import tqdm
 
 from benchmarks import metrics as M
 from benchmarks.batches import BatchMaker, actual_points
+from benchmarks.curves import LiveCurves, converged_from_config
 from benchmarks.fastpath import check_precision, forward_loss
 from benchmarks.evaluate import (
     attach_log_file,
@@ -165,12 +167,13 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
             "steps_trained": info["steps_done"],
             "best_epoch": info["best_epoch"],
             "val_l2_mm": info["best_val"],
+            "converged": converged_from_config(info["history"], _eval_config(cfg)),   # issue 10 (benchmarks/curves.py)
             "checkpoint": which if path.is_file() else "final",
             "train_s": info["train_s"],
         }
     else:
         log.info("%s has no trainable parameters: evaluation only", type(model).__name__)
-        extra = {"epochs_trained": 0, "train_s": 0.0}
+        extra = {"epochs_trained": 0, "converged": None, "train_s": 0.0}
     t0 = time.perf_counter()
     res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)
     extra["eval_s"] = time.perf_counter() - t0
@@ -221,13 +224,16 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             )
         log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
     _write_run_json(out, cfg, "running", data)
+    live = LiveCurves(out, state["history"])   # learning curves (DVCLive), replayed from the checkpoint
 
     progress = progress_enabled(cfg)
     stop_after = tc.get("stop_after_epoch")
+    val_inputs: dict = {}   # SR validation inputs: drawn once per mesh (paired, deterministic), reused every epoch
     for epoch in range(state["epochs_done"], epochs):
         if max_steps is not None and state["steps_done"] >= max_steps:
             break
         t0 = time.perf_counter()
+        lr_epoch = float(opt.param_groups[0]["lr"])   # the rate this epoch trains with (logged)
         model.train()
         perm = np.random.default_rng([int(cfg.seed), epoch]).permutation(N)
         total, count = 0.0, 0
@@ -253,12 +259,15 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             bar.set_postfix(loss=f"{total / count:.4f}")
         sched.step()
         model.eval()
-        val_err, _, _ = score(model, bm, Xval, cfg, int(cfg.task.points) if bm.sr else None, (999_983,), "val")
+        val_err, _, _ = score(model, bm, Xval, cfg, int(cfg.task.points) if bm.sr else None, "val",
+                              split="val", cache=val_inputs)
         val = float(val_err.mean())
         dt = time.perf_counter() - t0
         state["train_s"] += dt
         state["epochs_done"] = epoch + 1
-        state["history"].append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_l2_mm": val})
+        state["history"].append({"epoch": epoch + 1, "train_loss": total / max(count, 1), "val_l2_mm": val,
+                                 "lr": lr_epoch, "epoch_s": dt})
+        live.log(state["history"][-1])
         log.info("epoch %d/%d loss %.5f val L2 %.4f mm (%.1f s)", epoch + 1, epochs, total / max(count, 1), val, dt)
         if math.isfinite(val) and (state["best_val"] is None or val < state["best_val"]):
             state["best_val"], state["best_epoch"] = val, epoch + 1
@@ -272,7 +281,9 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
         })
         if stop_after is not None and epoch + 1 >= int(stop_after) and epoch + 1 < epochs:
             log.info("stopping after epoch %d (train.stop_after_epoch)", epoch + 1)
+            live.close()
             return {**state, "stopped": True}
+    live.close()
     return state
 
 

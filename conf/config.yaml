@@ -52,6 +52,10 @@ eval:
   timing_repeats: 3
   timing_warmup: 1
   sr_points: [500, 1000, 1500]   # nominal SR input sizes (scaled by V / dataset.nominal_vertices)
+  sr_repeats: 4           # SR input draws per test mesh and point count (paired: same for every method)
+  converged:              # a run is converged when val L2 improved by < min_rel_improvement over the last window of its epochs
+    window: 0.2
+    min_rel_improvement: 0.02
   dense: true             # arbitrary-resolution error on synthetic datasets
   dense_levels: 1         # midpoint subdivision levels of the template faces
   dense_max_meshes: 256   # dense error on at most this many test meshes (evenly spaced)

@@ -301,3 +301,31 @@ def solve_tdeform(target: int, depth: int, latent: int = 64, depth_free: bool = 
             return d, wd
     _check("tdeform", fn(depth)(w), target, fn(2)(1), fn(12)(MAX_WIDTH))
     return depth, w
+
+
+def solve_sis_local_matched(depths: Sequence[int], widths: Sequence[int], fusion: str, reference: str = "paper",
+                            feat: int = 64) -> tuple[list[int], int]:
+    """(widths, target): decoder widths for ``sis_local`` with ``fusion`` whose decoder count matches
+    the ``reference`` fusion's at (``depths``, ``widths``) — the budget-matched ablation (issue 10):
+    SIS w/o's 104-wide input has a smaller first layer than the fused 299-wide one, so at equal
+    widths its decoder is about half the size. Widths scale by a common factor (proportions kept),
+    then single parts (narrowest first) are re-tuned until inside ±1 %."""
+    depths, widths = [int(d) for d in depths], [int(w) for w in widths]
+    target = sis_local_params(depths, widths, depths, widths, reference, feat)[0]
+    count = lambda ws: sis_local_params(depths, ws, depths, widths, fusion, feat)[0]
+    wmax = max(widths)
+    scaled = lambda x: [max(1, int(round(w * x / wmax))) for w in widths]
+    out = scaled(_best_int(lambda x: count(scaled(x)), target))
+    for p in np.argsort(np.asarray(widths), kind="stable"):
+        if abs(count(out) - target) <= TOLERANCE * target:
+            break
+        def one(x, p=int(p)):
+            ws = list(out)
+            ws[p] = x
+            return count(ws)
+        x = _best_int(one, target)
+        if abs(one(x) - target) < abs(count(out) - target):
+            out[int(p)] = x
+    _check(f"sis_local (fusion={fusion}, budget-matched)", count(out), target,
+           count([1] * len(depths)), count([MAX_WIDTH] * len(depths)))
+    return out, int(target)

@@ -15,7 +15,9 @@ and the per-part *decoder* maps [z, γ(q)] → xyz (Eq. 7).
 
 Widths: by default the per-part layout the budget solver gives ``sis`` (so ``sis_local`` and
 ``sis_wo_fusion`` share widths and only the fusion differs); encoder layout = decoder layout unless
-``enc_depths``/``enc_widths`` are set. The reference code instead uses head enc D6/dec D8 W256, eyes
+``enc_depths``/``enc_widths`` are set. ``match_budget=true`` (with fusion ``none``/``mixer``)
+re-solves the decoder widths to the fused (``paper``) decoder's parameter count instead: the
+budget-matched ablation (``method=sis_wo_fusion_matched``). The reference code instead uses head enc D6/dec D8 W256, eyes
 enc D3/dec D4 W128, predicts raw metres, and has no ``none`` ablation. Parts of equal shape are
 batched with ``torch.bmm``; triangles are gathered with index tensors.
 """
@@ -34,7 +36,7 @@ from .base import MeshMethod, query_sr, sr_tensors
 from .blocks.fourier import fourier_scale as _scale, sphere_code
 from .blocks.mlp import GroupedMLP
 from .blocks.parts import PartIndex
-from .budget import sis_local_dims
+from .budget import sis_local_dims, solve_sis_local_matched
 from .sis import check_part_list, group_parts, resolve_sis_widths
 
 FUSIONS = ("paper", "none", "mixer")
@@ -51,7 +53,7 @@ class SISLocal(MeshMethod):
                  width_ratios: Sequence[float] | None = None,
                  enc_depths: Sequence[int] | None = None, enc_widths: Sequence[int] | None = None,
                  budget: int | None = None, budget_scale: float = 1.0, count: str = "decoder",
-                 activation: str = "gelu", n_bases: int = 32):
+                 activation: str = "gelu", n_bases: int = 32, match_budget: bool = False):
         super().__init__(context, name, family)
         if fusion not in FUSIONS:
             raise UserError(f"method.fusion: unknown value {fusion!r} (expected one of {FUSIONS})")
@@ -65,6 +67,9 @@ class SISLocal(MeshMethod):
         P = context.n_parts
         self.enc_depths = check_part_list("enc_depths", enc_depths, P, self.method_name) or list(self.depths)
         self.enc_widths = check_part_list("enc_widths", enc_widths, P, self.method_name) or list(self.widths)
+        if match_budget and fusion != "paper":
+            # budget-matched ablation: decoder widths re-solved to the fused decoder's count (encoders unchanged)
+            self.widths, self.budget_target = solve_sis_local_matched(self.depths, self.widths, fusion, "paper", feat)
         nf = 4 * n_freqs
         self.f1 = nn.Linear(3, nf)
         self.enc_groups = group_parts(self.enc_depths, self.enc_widths)

@@ -96,7 +96,7 @@ def test_ci95_uses_the_t_distribution():
     m, h = M.mean_ci95([1.0, 2.0, 3.0])
     assert m == 2.0
     assert h == pytest.approx(4.302652729911275 * 1.0 / np.sqrt(3))
-    assert M.mean_ci95([5.0]) == (5.0, 0.0)
+    assert M.mean_ci95([5.0]) == (5.0, None)   # one seed: n/a, never a number
     agg = M.aggregate_seeds([
         {"l2_mm_mean": 1.0, "train_s": 2.0, "method": "x", "decoder_params": 7, "l2_mm_by_points": {"500": 1.0},
          "l2_mm_per_mesh": [1.0, 3.0]},
@@ -108,6 +108,18 @@ def test_ci95_uses_the_t_distribution():
     assert agg["method"] == "x" and agg["decoder_params"] == 7
     assert agg["l2_mm_by_points"]["500"] == 2.0 and agg["l2_mm_by_points_ci95"]["500"] > 0
     assert agg["l2_mm_per_mesh"] == [2.0, 4.0]
+    one = M.aggregate_seeds([{"l2_mm_mean": 1.0, "l2_mm_by_points": {"500": 1.0}, "converged": True}])
+    assert one["l2_mm_mean_ci95"] is None and one["l2_mm_by_points_ci95"]["500"] is None
+
+
+def test_aggregate_seeds_per_mesh_dicts_and_convergence():
+    agg = M.aggregate_seeds([
+        {"l2_mm_per_mesh_by_points": {"500": [1.0, 2.0]}, "converged": True, "sr_inputs": {"seed": 2, "repeats": 4}},
+        {"l2_mm_per_mesh_by_points": {"500": [3.0, 4.0]}, "converged": False, "sr_inputs": {"seed": 3, "repeats": 4}},
+    ])
+    assert agg["l2_mm_per_mesh_by_points"] == {"500": [2.0, 3.0]}   # element-wise, not the first seed's
+    assert agg["converged"] is False                                 # every seed must have converged
+    assert agg["sr_inputs"] == [{"seed": 2, "repeats": 4}, {"seed": 3, "repeats": 4}]
 
 
 def test_by_part_error_is_the_mean_over_each_parts_vertices():

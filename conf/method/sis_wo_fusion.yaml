@@ -14,6 +14,7 @@ enc_depths: null         # per-part point-encoder layout; null = the decoder's
 enc_widths: null
 activation: gelu
 n_bases: 32              # mixer only
+match_budget: false      # true (fusion none|mixer): decoder widths solved to the fused decoder's count (budget-matched ablation)
 family: ${oc.select:dataset.kind,null}     # face | body: paper budget + default layout
 budget: ${oc.select:params.budget,null}     # absolute decoder target; null = paper budget × scale
 budget_scale: ${oc.select:params.budget_scale,1.0}
