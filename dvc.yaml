@@ -101,6 +101,7 @@ stages:
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
+      - benchmarks/curves.py
       - methods
       - data_pipelines/errors.py
       - data_pipelines/mesh_io.py
@@ -139,6 +140,7 @@ stages:
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
+      - benchmarks/curves.py
       - methods
       - data_pipelines/errors.py
       - data_pipelines/mesh_io.py
@@ -170,6 +172,10 @@ stages:
       - benchmarks/tables.py
       - benchmarks/plots.py
       - benchmarks/paper.py
+      - benchmarks/comparisons.py
+      - benchmarks/claims.py
+      - benchmarks/curves.py
+      - benchmarks/plots_compare.py
       - benchmarks/stages/matrix.yaml
       - ${matrix.runs}/reconstruction
       - ${matrix.runs}/super_resolution
@@ -179,7 +185,19 @@ stages:
     params:
       - paths.data
       - dataset.size
+      - conf/report.yaml:   # the comparisons' bootstrap, CI level, "on par" band, seeds a claim needs
+          - compare
     outs:
+      - results/tables/comparisons.csv:
+          cache: false
+      - results/tables/comparisons.md:
+          cache: false
+      - results/claims.csv:
+          cache: false
+      - results/claims.md:
+          cache: false
+      - results/plots/learning_curves.pdf:
+          cache: false
       - results/tables/table1.csv:
           cache: false
       - results/tables/table1.md:
@@ -223,3 +241,12 @@ stages:
           cache: false
       - results/plots/spherical.png:
           cache: false
+      - results/plots/learning_curves.png:
+          cache: false
+
+# Learning curves of every trained run (DVCLive, benchmarks/curves.py): the train stages copy each
+# run's dvclive/plots/metrics/*.tsv (train_loss, val_l2_mm, lr, epoch_s per epoch) to
+# results/curves/<task>/<dataset>/<method>[/seed<k>]/; `dvc plots show` / `dvc plots diff` read them.
+plots:
+  - results/curves:
+      x: step

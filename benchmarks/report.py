@@ -32,6 +32,21 @@ REQUIRED = {
     SUPER_RESOLUTION: ("l2_mm_by_points",),
 }
 QUALITATIVE_METHODS = ("sis_local", "bci")
+OPTIONAL_SR_METHODS = ("sis_wo_fusion_matched",)   # budget-matched ablation: reported when its run exists
+COMPARE_CONFIG = Path(__file__).resolve().parents[1] / "conf" / "report.yaml"
+
+
+def load_compare_config(path: Path = COMPARE_CONFIG):
+    """The ``compare`` node of conf/report.yaml (bootstrap, CI level, "on par" band, seeds a claim needs)."""
+    from benchmarks.comparisons import CompareConfig
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: not found (the report's comparison settings)")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict) or not isinstance(data.get("compare", {}), dict):
+        raise UserError(f"{path}: expected a mapping with a 'compare' mapping")
+    return CompareConfig.from_mapping(data.get("compare"), f"{path}: compare")
 
 
 def load_matrix(path: Path = MATRIX_FILE) -> dict[str, Any]:
@@ -239,8 +254,36 @@ def report_dvc_sweep(name: str, out_root: Path, repo: Path = Path(".")) -> list[
     return written
 
 
+def optional_runs(runs_root: Path, task: str, datasets: Sequence[str], methods: Sequence[str]) -> list[Run]:
+    """Runs outside the matrix that the report uses when their folder holds a metrics.json
+    (the budget-matched ablation ``sis_wo_fusion_matched``)."""
+    found = collect_runs(runs_root, task, datasets, methods, strict=False)
+    return [r for r in found if r.metrics is not None]
+
+
+def report_comparisons(runs: Sequence[Run], out_root: Path, cfg) -> tuple[list[Path], Any]:
+    """tables/comparisons.{csv,md}, claims.{csv,md}, plots/learning_curves.{png,pdf} (issue 10)."""
+    from benchmarks import claims, comparisons, curves, plots_compare
+
+    records = [comparisons.load_run(Path(r.run_dir), r.metrics, {"task": r.task, "dataset": r.dataset, "method": r.method})
+               for r in runs if r.metrics is not None]
+    comp = comparisons.comparisons_frame(records, cfg)
+    written = comparisons.write_comparisons(comp, Path(out_root) / "tables", cfg)
+    written += claims.write_claims(claims.claims_frame(comp, cfg), out_root, cfg)
+    lc = []
+    for rec in records:
+        dirs = [Path(rec.path) / f"seed{s}" for s in rec.seeds] if rec.metrics.get("seeds") else [Path(rec.path)]
+        seeds = [curves.read_curve(d) for d in dirs]
+        if any(seeds):
+            lc.append({"dataset": rec.dataset, "task": rec.task, "method": rec.method,
+                       "converged": rec.metrics.get("converged"), "seeds": seeds})
+    written += plots_compare.plot_learning_curves(lc, Path(out_root) / "plots" / "learning_curves")
+    return written, comp
+
+
 def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
-           strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None) -> list[Path]:
+           strict: bool = True, sweeps_root: Path | None = None, matrix: dict | None = None,
+           compare=None) -> list[Path]:
     """Write every results/ file from the runs under ``runs_root``; returns the paths written."""
     runs_root, out_root = Path(runs_root), Path(out_root)
     matrix = matrix or load_matrix()
@@ -250,13 +293,21 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
 
     recon = collect_runs(runs_root, RECONSTRUCTION, datasets, matrix["reconstruction_methods"], strict)
     sr = collect_runs(runs_root, SUPER_RESOLUTION, datasets, matrix["super_resolution_methods"], strict)
+    sr += optional_runs(runs_root, SUPER_RESOLUTION, datasets,
+                        [m for m in OPTIONAL_SR_METHODS if m not in matrix["super_resolution_methods"]])
     written += tables.write_table1(tables.table1_frame(recon), tab)
     sr_df = tables.super_resolution_frame(sr)
     written += tables.write_super_resolution(sr_df, tab)
-    written += plots.plot_points_curves(sr_df, ["sis_local", "bci"], fig / "super_resolution",
-                                        "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
-    written += plots.plot_points_curves(sr_df, ["sis_local", "sis_wo_fusion"], fig / "ablation",
-                                        "Ablation: SIS with vs without feature fusion")
+    # paired comparisons + claims + learning curves; the SR and ablation figures plot the same paired numbers
+    from benchmarks import plots_compare
+    from benchmarks.comparisons import CompareConfig
+
+    more, comp = report_comparisons([*recon, *sr], out_root, compare or CompareConfig())
+    written += more
+    written += plots_compare.plot_paired(comp, "sis_local", ["bci"], fig / "super_resolution",
+                                         "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
+    written += plots_compare.plot_paired(comp, "sis_local", ["sis_wo_fusion", *OPTIONAL_SR_METHODS], fig / "ablation",
+                                         "Ablation: SIS with vs without feature fusion")
     written += tables.write_per_part(tables.per_part_frame([*recon, *sr]), tab)
 
     counts, missing_p = {}, []
@@ -360,6 +411,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
                     help="also aggregate the DVC experiments NAME, NAME-1, NAME-2, … (a queued sweep)")
     ap.add_argument("--no-runs", action="store_true", help="only aggregate --sweeps / --dvc-sweep")
     ap.add_argument("--allow-missing", action="store_true", help="partial tables with 'missing' rows instead of an error")
+    ap.add_argument("--compare-config", type=Path, default=COMPARE_CONFIG,
+                    help="YAML with a 'compare' node: paired-comparison and claim settings (default conf/report.yaml)")
     args = ap.parse_args(argv)
     if args.no_runs:
         if args.sweeps is None and args.dvc_sweep is None:
@@ -369,7 +422,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
         if (args.data is None) != (args.size is None):
             ap.error("--data and --size go together")
         written = report(args.runs, args.out, data_root=args.data, size=args.size,
-                         strict=not args.allow_missing, sweeps_root=args.sweeps)
+                         strict=not args.allow_missing, sweeps_root=args.sweeps,
+                         compare=load_compare_config(args.compare_config))
     if args.dvc_sweep is not None:
         written += report_dvc_sweep(args.dvc_sweep, args.out)
     for p in written:

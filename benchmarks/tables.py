@@ -24,12 +24,12 @@ SR_METHODS = ("sis_local", "sis_wo_fusion", "bci")
 TABLE1_COLUMNS = [
     "dataset", "method", "continuous", "l2_mm", "time_s", "params",
     "paper_l2_mm", "paper_time_s", "paper_params",
-    "l2_mm_ci95", "ci_over", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
+    "l2_mm_ci95", "l2_mm_ci95_seeds", "n_seeds", "converged", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
     "total_params", "n_test",
     "paper_dataset", "paper_continuous", "paper_hardware", "profile", "device", "status", "run_dir",
 ]
-SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "ci_over", "n_test", "profile", "status",
-              "run_dir"]
+SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "l2_mm_ci95_seeds", "n_seeds", "sr_repeats",
+              "converged", "decoder_params", "n_test", "profile", "status", "run_dir"]
 
 
 # --------------------------------------------------------------------------------------------
@@ -88,16 +88,25 @@ def sr_point_value(metrics: Mapping[str, Any], points: str) -> tuple[float, floa
         mean = _num(entry.get("l2_mm_mean", entry.get("mean")))
         per_mesh = entry.get("l2_mm_per_mesh", entry.get("per_mesh"))
         return mean, ci95(per_mesh)
-    seeds_ci = (metrics.get("l2_mm_by_points_ci95") or {}).get(points)  # multi-seed runs (seeds=[..])
-    if seeds_ci is not None:
-        return _num(entry), _num(seeds_ci)
-    per_mesh = (metrics.get("l2_mm_per_mesh_by_points") or {}).get(points)
+    per_mesh = (metrics.get("l2_mm_per_mesh_by_points") or {}).get(points)   # seed-averaged for seeds=[..]
     return _num(entry), ci95(per_mesh)
 
 
-def ci_over(metrics: Mapping[str, Any]) -> str:
-    """What the CI column spans: seeds (a multi-seed run) or test meshes (one seed)."""
-    return "seeds" if metrics.get("seeds") else "test meshes"
+def seeds_ci(metrics: Mapping[str, Any], key: str = "l2_mm_mean", points: str | None = None) -> float:
+    """95 % t half-width over seeds (``<key>_ci95`` of a seeds=[..] run); NaN (n/a) for one seed."""
+    v = metrics.get(f"{key}_ci95")
+    if points is not None:
+        v = (v or {}).get(points) if isinstance(v, Mapping) else None
+    return _num(v) if metrics.get("seeds") and len(metrics["seeds"]) > 1 else math.nan
+
+
+def n_seeds(metrics: Mapping[str, Any]) -> int:
+    return len(metrics.get("seeds") or []) or (1 if metrics else 0)
+
+
+def dagger(converged: Any) -> str:
+    """† after a run that was still improving (``converged`` false)."""
+    return " †" if converged is False else ""
 
 
 # --------------------------------------------------------------------------------------------
@@ -132,9 +141,11 @@ def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
             "paper_l2_mm": ref.l2_mm if ref else math.nan,
             "paper_time_s": ref.time_s if ref else math.nan,
             "paper_params": ref.params if ref else math.nan,
-            # multi-seed runs (seeds=[..]) carry a CI over seeds; one seed: over test meshes
-            "l2_mm_ci95": _num(m["l2_mm_mean_ci95"]) if "l2_mm_mean_ci95" in m else ci95(per_mesh),
-            "ci_over": ci_over(m),
+            # over test meshes (seed-averaged per-mesh errors) and, beside it, over seeds (n/a for one)
+            "l2_mm_ci95": ci95(per_mesh),
+            "l2_mm_ci95_seeds": seeds_ci(m),
+            "n_seeds": n_seeds(m),
+            "converged": m.get("converged"),
             "l2_mm_median": _num(m.get("l2_mm_median")),
             "l2_mm_std": _num(m.get("l2_mm_std")),
             "dense_l2_mm": _num(m.get("dense_l2_mm")),
@@ -168,7 +179,10 @@ def super_resolution_frame(runs: Iterable[Run], points: Sequence[str] = SR_POINT
             l2, ci = sr_point_value(m, p)
             rows.append({
                 "dataset": run.dataset, "method": run.method, "points": int(p),
-                "l2_mm": l2, "l2_mm_ci95": ci, "ci_over": ci_over(m),
+                "l2_mm": l2, "l2_mm_ci95": ci, "l2_mm_ci95_seeds": seeds_ci(m, "l2_mm_by_points", p),
+                "n_seeds": n_seeds(m), "sr_repeats": (m.get("sr_inputs") or {}).get("repeats")
+                if isinstance(m.get("sr_inputs"), Mapping) else math.nan,
+                "converged": m.get("converged"), "decoder_params": _num(m.get("decoder_params")),
                 "n_test": len(n_test) if n_test is not None else math.nan,
                 "profile": profile_name(m),
                 "status": "ok" if run.metrics is not None and math.isfinite(l2) else MISSING,
@@ -257,6 +271,21 @@ def fmt_mean_ci(mean: Any, ci: Any, decimals: int = 3) -> str:
     return f"{m:.{decimals}f} ± {c:.{decimals}f}" if math.isfinite(c) else f"{m:.{decimals}f}"
 
 
+def _count_phrase(values, noun: str) -> str:
+    """'1 seed' / '3 seeds' / '1–3 seeds' from a column of counts (NaN ignored)."""
+    v = sorted({int(x) for x in pd.to_numeric(pd.Series(list(values)), errors="coerce").dropna()})
+    if not v:
+        return f"unknown {noun}s"
+    k = f"{v[0]}" if len(v) == 1 else f"{v[0]}–{v[-1]}"
+    return f"{k} {noun}{'' if v == [1] else 's'}"
+
+
+def fmt_seeds_ci(ci: Any, n: Any) -> str:
+    """The over-seeds CI cell: '± x (n seeds)' or 'n/a (1 seed)' — never a number for one seed."""
+    c, k = _num(ci), int(_num(n)) if math.isfinite(_num(n)) else 0
+    return f"± {c:.3f} ({k} seeds)" if k > 1 and math.isfinite(c) else f"n/a ({k or '?'} seed{'s' if k != 1 else ''})"
+
+
 def markdown_table(header: Sequence[str], rows: Sequence[Sequence[str]], align: str | None = None) -> str:
     """A GitHub-flavoured Markdown table; ``align`` is one char per column (l/r/c)."""
     align = align or "l" * len(header)
@@ -307,12 +336,15 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
     md = [
         "# Table I — mesh reconstruction (L2 error, inference time, decoder parameters)\n",
         f"**{label}**{'; our times on ' + ', '.join(devices) if devices else ''}. Our columns: test-set mean "
-        "per-vertex L2 error in mm (± 95 % CI over test meshes; over seeds for multi-seed runs, see `ci_over` in the CSV), wall time to infer the whole test set in "
+        "per-vertex L2 error in mm ± 95 % CI over test meshes (of the seed-averaged per-mesh errors); `± seeds` = 95 % t "
+        "interval over seeds of the per-seed means (n/a for one seed); † = still improving at its last epoch (not "
+        "converged, see `claims.md` and `plots/learning_curves.png`); wall time to infer the whole test set in "
         "seconds (median of repeats after a warm-up batch, data loading excluded), decoder "
         "parameter count, ✓/✗ = decodes at arbitrary resolution. `dense L2` = error against the "
         "generator's continuous ground truth at denser points (1 level of midpoint subdivision of the "
         "template faces): `decoded` = the continuous method decoded there; `upsampled` = barycentric "
         "upsampling of the method's own template-resolution output (the baseline every method gets).\n",
+        f"**{_count_phrase(df['n_seeds'], 'seed')} per run.** Paired differences between methods: `comparisons.md`.\n",
         f"Paper columns: {paper.CITATION}; measured on the **real** dataset named in the header "
         f"({', '.join(f'{k} ↔ {v}' for k, v in paper.PAPER_DATASET.items())}) on {paper.HARDWARE}. "
         "They are context for scale, not the same data or hardware.\n",
@@ -325,18 +357,18 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
     for i, (ds, block) in enumerate(blocks):
         paper_ds = next((p for p in block["paper_dataset"] if p), paper.PAPER_DATASET.get(ds, "?"))
         ph = _paper_header(paper_ds)
-        header = ["method", "arbitrary res.", "L2 (mm)", "dense L2 decoded (mm)", "dense L2 upsampled (mm)",
+        header = ["method", "arbitrary res.", "L2 (mm)", "± seeds", "dense L2 decoded (mm)", "dense L2 upsampled (mm)",
                   "time (s)", "params",
                   f"{ph} L2 (mm)", f"{ph} time (s)", f"{ph} params"]
-        rows = [[paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
-                 fmt_mean_ci(r.l2_mm, r.l2_mm_ci95),
+        rows = [[paper.METHOD_LABELS.get(r.method, r.method) + dagger(r.converged), fmt_number(r.continuous),
+                 fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_seeds_ci(r.l2_mm_ci95_seeds, r.n_seeds),
                  fmt_number(r.dense_l2_mm) if r.dense_mode == "decoded" else "n/a",
                  fmt_number(r.dense_upsampled_l2_mm),
                  fmt_number(r.time_s), fmt_int(r.params),
                  fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params)]
                 for r in block.itertuples()]
         md.append(f"## {ds} (paper: {paper_ds})\n")
-        md.append(markdown_table(header, rows, "lcrrrrrrrr"))
+        md.append(markdown_table(header, rows, "lcrrrrrrrrr"))
         if i:
             tex.append(r"\midrule")
         tex += [
@@ -372,17 +404,28 @@ def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         "# Super-resolution — L2 error (mm) vs number of input points\n",
         f"**{label}.** Models trained with 1,000 input points, evaluated with 500 / 1,000 / 1,500 "
         "(nominal counts for full-size templates; smaller templates scale them by V/5023 (face) or "
-        "V/6890 (body)). Mean per-vertex L2 error over the test set in mm ± 95 % CI over test meshes (over seeds for multi-seed runs). "
-        "BCI uses the same input subsets.\n",
+        "V/6890 (body)). Mean per-vertex L2 error over the test set in mm ± 95 % CI over test meshes; in brackets "
+        "the 95 % t interval over seeds (n/a for one seed). Every test mesh gets its own input subsets "
+        "(`eval.sr_repeats` draws per mesh and point count, the same for every method, BCI included); "
+        "per-mesh errors are averaged over the draws. † = still improving at its last epoch (not converged). "
+        f"**{_count_phrase(df['n_seeds'], 'seed')} per run, {_count_phrase(df['sr_repeats'], 'input subset')} per "
+        "test mesh and point count.** Paired differences between methods: `comparisons.md`.\n",
     ]
-    header = ["dataset", "method"] + [f"{p} points" for p in points]
+    header = ["dataset", "method", "decoder params"] + [f"{p} points" for p in points]
     rows, tex_rows = [], []
     for (ds, method), g in df.groupby(["dataset", "method"], sort=False):
-        cells = [fmt_mean_ci(*g[g["points"] == p][["l2_mm", "l2_mm_ci95"]].iloc[0]) if (g["points"] == p).any()
-                 else MISSING for p in points]
-        rows.append([ds, paper.METHOD_LABELS.get(method, method)] + cells)
-        tex_rows.append(" & ".join(latex_escape(c) for c in rows[-1]) + r" \\")
-    md.append(markdown_table(header, rows, "ll" + "r" * len(points)))
+        cells = []
+        for p in points:
+            if not (g["points"] == p).any():
+                cells.append(MISSING)
+                continue
+            r = g[g["points"] == p].iloc[0]
+            seeds = fmt_seeds_ci(r["l2_mm_ci95_seeds"], r["n_seeds"])
+            cells.append(f"{fmt_mean_ci(r['l2_mm'], r['l2_mm_ci95'])} (seeds: {seeds})")
+        conv = g["converged"].iloc[0] if "converged" in g else None
+        rows.append([ds, paper.METHOD_LABELS.get(method, method) + dagger(conv), fmt_int(g["decoder_params"].iloc[0])] + cells)
+        tex_rows.append(" & ".join(latex_escape(c) for c in [rows[-1][0], rows[-1][1]] + cells) + r" \\")
+    md.append(markdown_table(header, rows, "llr" + "r" * len(points)))
     tex = [
         "% Super-resolution — generated by `python -m benchmarks.report`; needs \\usepackage{booktabs}",
         r"\begin{tabular}{ll" + "r" * len(points) + "}",

@@ -41,6 +41,11 @@ def fake_metrics(task: str, method: str, rng: np.random.Generator, n_test: int =
     if task == "super_resolution":
         base = {"sis_local": 0.6, "sis_wo_fusion": 0.8, "bci": 1.5}[method]
         m["l2_mm_by_points"] = {p: base * (1000 / int(p)) ** 0.5 for p in ("500", "1000", "1500")}
+        m["l2_mm_per_mesh_by_points"] = {p: (v * (0.8 + 0.4 * rng.random(n_test))).tolist()
+                                         for p, v in m["l2_mm_by_points"].items()}
+        m["sr_inputs"] = {"draw": "per_mesh", "seed": 2, "repeats": 4, "noise_mm": 0.0}
+    m.update({"task": task, "method": method, "seed": 2, "n_test": n_test, "size": "small",
+              "converged": None if method == "bci" else bool(rng.random() < 0.5)})
     return m
 
 
@@ -102,7 +107,9 @@ def test_report_writes_every_file(full_report):
         [f"tables/super_resolution.{e}" for e in ("csv", "md", "tex")] + \
         ["tables/parameterization_quality.csv", "tables/parameterization_quality.md", "README.md",
          "tables/params.csv", "tables/params.md"] + \
-        [f"plots/{n}.{e}" for n in ("super_resolution", "ablation", "qualitative", "spherical") for e in ("png", "pdf")]
+        [f"plots/{n}.{e}" for n in ("super_resolution", "ablation", "qualitative", "spherical", "learning_curves")
+         for e in ("png", "pdf")] + \
+        ["tables/comparisons.csv", "tables/comparisons.md", "claims.csv", "claims.md"]
     for rel in expected:
         assert (res / rel) in written, rel
         assert (res / rel).stat().st_size > 0, rel

@@ -199,20 +199,24 @@ def test_report_sweeps_none_found(tmp_path):
         rep.report_sweeps(tmp_path / "empty", tmp_path / "results")
 
 
-def test_multi_seed_runs_report_the_ci_over_seeds():
-    """seeds=[..] runs carry l2_mm_mean_ci95 (over seeds): Table I and the SR table use it."""
-    from benchmarks.tables import Run, super_resolution_frame, table1_frame
+def test_multi_seed_runs_report_both_cis():
+    """seeds=[..] runs: the over-meshes CI (of the seed-averaged per-mesh errors) and, beside it, the
+    over-seeds CI; one seed: the over-seeds CI is n/a (NaN in the CSV, 'n/a' in Markdown), never a number."""
+    from benchmarks.tables import Run, ci95, fmt_seeds_ci, super_resolution_frame, table1_frame
 
     m = {"l2_mm_mean": 1.0, "l2_mm_mean_ci95": 0.25, "l2_mm_per_mesh": [0.5, 1.5, 1.0], "seeds": [2, 3, 4],
          "continuous": True, "decoder_params": 10, "test_set_inference_s": 0.1,
          "l2_mm_by_points": {"500": 2.0, "1000": 1.0, "1500": 0.5},
+         "l2_mm_per_mesh_by_points": {"500": [1.0, 3.0], "1000": [0.5, 1.5], "1500": [0.25, 0.75]},
          "l2_mm_by_points_ci95": {"500": 0.3, "1000": 0.2, "1500": 0.1}}
     t1 = table1_frame([Run("reconstruction", "synth_face", "sis", "r", m)])
-    assert t1.l2_mm_ci95.iloc[0] == 0.25 and t1.ci_over.iloc[0] == "seeds"
+    assert t1.l2_mm_ci95_seeds.iloc[0] == 0.25 and t1.n_seeds.iloc[0] == 3
+    assert t1.l2_mm_ci95.iloc[0] == pytest.approx(ci95([0.5, 1.5, 1.0]))
     sr = super_resolution_frame([Run("super_resolution", "synth_face", "sis_local", "r", m)])
-    assert list(sr.l2_mm_ci95) == [0.3, 0.2, 0.1] and set(sr.ci_over) == {"seeds"}
-    one = dict(m)
-    for k in ("l2_mm_mean_ci95", "seeds", "l2_mm_by_points_ci95"):
-        one.pop(k)
+    assert list(sr.l2_mm_ci95_seeds) == [0.3, 0.2, 0.1]
+    assert sr.l2_mm_ci95.iloc[0] == pytest.approx(ci95([1.0, 3.0]))
+    one = dict(m, seeds=None, seed=2, l2_mm_mean_ci95=None, l2_mm_by_points_ci95={"500": None, "1000": None, "1500": None})
     t1 = table1_frame([Run("reconstruction", "synth_face", "sis", "r", one)])
-    assert t1.ci_over.iloc[0] == "test meshes" and t1.l2_mm_ci95.iloc[0] > 0.25
+    assert np.isnan(t1.l2_mm_ci95_seeds.iloc[0]) and t1.n_seeds.iloc[0] == 1
+    assert fmt_seeds_ci(t1.l2_mm_ci95_seeds.iloc[0], 1) == "n/a (1 seed)"
+    assert fmt_seeds_ci(0.25, 3) == "± 0.250 (3 seeds)"

@@ -347,6 +347,32 @@ def publish_metrics(item: Mapping[str, str]) -> Path:
     return dst
 
 
+RESULTS_CURVES = Path("results") / "curves"
+
+
+def publish_curves(item: Mapping[str, str]) -> Path:
+    """Copy the run's DVCLive curves (``dvclive/plots/metrics/*.tsv``; ``seed<k>/dvclive/…`` for
+    seeds=[..]) to results/curves/<task>/<dataset>/<method>[/seed<k>]/ (git; dvc.yaml's top-level
+    ``plots``), replacing the previous copy; a run with nothing trained (BCI) has none."""
+    import shutil
+
+    from data_pipelines.mesh_io import atomic_dir
+
+    src = run_dir(item["task"], item["dataset"], item["method"])
+    dst = RESULTS_CURVES / item["task"] / item["dataset"] / item["method"]
+    found = sorted(p for p in src.rglob("dvclive/plots/metrics/*.tsv") if p.is_file())
+    if not found:
+        shutil.rmtree(dst, ignore_errors=True)
+        return dst
+    with atomic_dir(dst, overwrite=True) as tmp:
+        for f in found:
+            rel = f.relative_to(src).parts[:-4]          # () or ("seed<k>",)
+            out = Path(tmp, *rel, f.name)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(f.read_bytes())
+    return dst
+
+
 def parse_item(tokens: Sequence[str]) -> dict[str, str]:
     item = {}
     for tok in tokens:
@@ -382,6 +408,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return rc
     if args.stage == "train":
         print(f"published {publish_metrics(item)}")
+        print(f"published {publish_curves(item)}")
     if args.stage == "count_params":
         path = params_dir(item["dataset"]) / "params.json"
         if not path.is_file() or not isinstance(json.loads(path.read_text()), list):

@@ -1,0 +1,251 @@
+"""Paired comparisons, claims and the convergence rule on constructed data where the answer is known."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from benchmarks import claims as C
+from benchmarks import comparisons as K
+from benchmarks.curves import converged
+from data_pipelines.errors import UserError
+from data_pipelines.mesh_io import save_json
+
+CFG = K.CompareConfig(bootstrap=2000)
+
+
+def sr_metrics(per_mesh_by_points, seed=2, repeats=4, **kw):
+    m = {"dataset": "synth_face", "size": "small", "profile": "quick", "task": "super_resolution",
+         "seed": seed, "n_test": len(next(iter(per_mesh_by_points.values()))),
+         "l2_mm_per_mesh_by_points": {p: list(map(float, v)) for p, v in per_mesh_by_points.items()},
+         "sr_inputs": {"draw": "per_mesh", "seed": seed, "repeats": repeats, "noise_mm": 0.0},
+         "decoder_params": 1000, "converged": True}
+    m.update(kw)
+    return m
+
+
+def rec(method, per_seed, path=None, seeds=None):
+    """A RunRecord from per-seed metrics dicts (no folder needed)."""
+    m0 = per_seed[0]
+    seeds = tuple(seeds or [m["seed"] for m in per_seed])
+    return K.RunRecord(m0["dataset"], m0["size"], m0["profile"], m0["task"], method, seeds,
+                       path or f"runs/{m0['task']}/{m0['dataset']}/{method}", {**m0, "method": method},
+                       tuple(per_seed))
+
+
+def errors(rng, n=60, base=5.0):
+    return base + rng.gamma(2.0, 0.5, n)
+
+
+# ---------------------------------------------------------------------------------------- verdicts
+def test_better_by_a_known_margin_is_a_better_and_the_ci_covers_it():
+    rng = np.random.default_rng(0)
+    b = errors(rng)
+    a = b - 1.0 + rng.normal(0, 0.2, len(b))       # A is 1 mm better per mesh, up to noise
+    row = K.compare_pair(rec("sis_local", [sr_metrics({"1000": a})]), rec("bci", [sr_metrics({"1000": b})]),
+                         "l2_mm", "1000", CFG)
+    assert row["verdict"] == K.A_BETTER
+    assert row["ci_low"] < -1.0 < row["ci_high"] < 0
+    assert row["mean_diff"] == pytest.approx(float(np.mean(a - b)))
+    assert row["n_meshes"] == 60 and row["n_seeds"] == 1 and row["n_subsets"] == 4
+    assert math.isnan(row["seed_ci95"])                   # one seed: the over-seeds CI is n/a
+    # swapped: B better, mirrored interval
+    rev = K.compare_pair(rec("bci", [sr_metrics({"1000": b})]), rec("sis_local", [sr_metrics({"1000": a})]),
+                         "l2_mm", "1000", CFG)
+    assert rev["verdict"] == K.B_BETTER and rev["mean_diff"] == pytest.approx(-row["mean_diff"])
+
+
+def test_identical_methods_are_no_significant_difference():
+    rng = np.random.default_rng(1)
+    b = errors(rng)
+    row = K.compare_pair(rec("sis_local", [sr_metrics({"1000": b})]), rec("sis_wo_fusion", [sr_metrics({"1000": b})]),
+                         "l2_mm", "1000", CFG)
+    assert row["verdict"] == K.NO_DIFF and row["mean_diff"] == 0.0 and row["ci_low"] <= 0 <= row["ci_high"]
+    # same distribution, independent noise of zero mean: not significant either (seeded bootstrap)
+    a = b + rng.normal(0, 0.3, len(b))
+    a = a - (a - b).mean()
+    row = K.compare_pair(rec("sis_local", [sr_metrics({"1000": a})]), rec("bci", [sr_metrics({"1000": b})]),
+                         "l2_mm", "1000", CFG)
+    assert row["verdict"] == K.NO_DIFF
+
+
+def test_pairing_detects_what_an_unpaired_view_cannot():
+    """A shared per-mesh difficulty dwarfs a small consistent advantage: the paired CI still finds it."""
+    rng = np.random.default_rng(2)
+    hard = rng.gamma(1.0, 5.0, 80)                       # per-mesh difficulty, std ≈ 5 mm
+    a, b = hard + 1.0, hard + 1.1                        # A 0.1 mm better on every mesh
+    row = K.compare_pair(rec("sis_local", [sr_metrics({"500": a})]), rec("bci", [sr_metrics({"500": b})]),
+                         "l2_mm", "500", CFG)
+    assert row["verdict"] == K.A_BETTER and row["mean_diff"] == pytest.approx(-0.1)
+
+
+def test_nested_bootstrap_over_seeds_and_the_t_interval():
+    rng = np.random.default_rng(3)
+    seeds = [2, 3, 4]
+    b = [errors(rng) for _ in seeds]
+    shift = [-0.5, -0.6, -0.4]
+    a = [bs + d + rng.normal(0, 0.1, len(bs)) for bs, d in zip(b, shift)]
+    ra = rec("sis_local", [sr_metrics({"1000": x}, seed=s) for x, s in zip(a, seeds)])
+    rb = rec("bci", [sr_metrics({"1000": x}, seed=s) for x, s in zip(b, seeds)])
+    row = K.compare_pair(ra, rb, "l2_mm", "1000", CFG)
+    assert row["n_seeds"] == 3 and row["verdict"] == K.A_BETTER
+    per_seed = [float(np.mean(x - y)) for x, y in zip(a, b)]
+    assert row["seed_ci95"] == pytest.approx(K.seed_t_halfwidth(per_seed))
+    assert math.isfinite(row["seed_ci95"]) and row["seed_ci95"] > 0
+    # the nested interval is wider than the meshes-only one of the seed-averaged differences
+    mesh_only = K.paired_bootstrap(np.mean([x - y for x, y in zip(a, b)], axis=0)[None], 2000)
+    assert (row["ci_high"] - row["ci_low"]) > (mesh_only[2] - mesh_only[1])
+
+
+def test_bootstrap_is_deterministic():
+    D = np.random.default_rng(4).normal(0.1, 1.0, (2, 50))
+    assert K.paired_bootstrap(D, 1000, 7) == K.paired_bootstrap(D, 1000, 7)
+
+
+def test_timing_comparison_uses_the_repeats():
+    base = {"dataset": "synth_face", "size": "small", "profile": "quick", "task": "reconstruction", "seed": 2,
+            "n_test": 10, "l2_mm_per_mesh": [1.0] * 10}
+    a = K.RunRecord("synth_face", "small", "quick", "reconstruction", "sis", (2,), "a",
+                    {**base, "test_set_inference_s": 1.0}, ({**base, "test_set_inference_s": 1.0},),
+                    ({"inference": {"repeats_s": [0.99, 1.0, 1.01]}},))
+    b = K.RunRecord("synth_face", "small", "quick", "reconstruction", "tdeform", (2,), "b",
+                    {**base, "test_set_inference_s": 2.0}, ({**base, "test_set_inference_s": 2.0},),
+                    ({"inference": {"repeats_s": [1.98, 2.0, 2.03]}},))
+    row = K.compare_pair(a, b, "time_s", None, CFG)
+    assert row["verdict"] == K.A_BETTER and row["mean_diff"] == pytest.approx(-1.0)
+    assert row["points"] == "" and row["metric"] == "time_s"
+
+
+# ---------------------------------------------------------------------------------------- bad input
+@pytest.mark.parametrize("field,value,what", [
+    ("dataset", "synth_body", "datasets"), ("size", "tiny", "sizes"), ("profile", "test", "profiles"),
+])
+def test_runs_of_different_data_are_refused_naming_both(field, value, what):
+    v = np.ones(5)
+    a = rec("sis_local", [sr_metrics({"1000": v})], path="runs/A")
+    b = rec("bci", [sr_metrics({"1000": v}, **{field: value})], path="runs/B")
+    with pytest.raises(UserError, match=f"cannot compare runs/A with runs/B: {what} differ"):
+        K.compare_pair(a, b, "l2_mm", "1000", CFG)
+
+
+def test_runs_with_different_test_subsets_are_refused():
+    v = np.ones(5)
+    a = rec("sis_local", [sr_metrics({"1000": v})], path="runs/A")
+    for b in (rec("bci", [sr_metrics({"1000": v}, seed=3)], path="runs/B"),             # other seed
+              rec("bci", [sr_metrics({"1000": v}, repeats=2)], path="runs/B")):         # other repeats
+        with pytest.raises(UserError, match="cannot compare runs/A with runs/B: .*(seeds|subsets)"):
+            K.compare_pair(a, b, "l2_mm", "1000", CFG)
+    old = sr_metrics({"1000": v})
+    del old["sr_inputs"]
+    with pytest.raises(UserError, match="runs/B has no 'sr_inputs'"):
+        K.compare_pair(a, rec("bci", [old], path="runs/B"), "l2_mm", "1000", CFG)
+    with pytest.raises(UserError, match=r"test-set sizes \(seed 2\) differ \(5 vs 6\)"):
+        K.compare_pair(a, rec("bci", [sr_metrics({"1000": v}, n_test=6)], path="runs/B"), "l2_mm", "1000", CFG)
+
+
+def test_missing_per_mesh_errors_name_both_runs():
+    a = rec("sis_local", [sr_metrics({"1000": np.ones(5)})], path="runs/A")
+    b = rec("bci", [sr_metrics({"500": np.ones(5)}, n_test=5)], path="runs/B")
+    with pytest.raises(UserError, match=r"cannot compare runs/B with runs/A: runs/B has no per-mesh errors"):
+        K.compare_pair(a, b, "l2_mm", "1000", CFG)
+
+
+def test_load_run_reads_seed_folders(tmp_path):
+    for s in (2, 3):
+        save_json(tmp_path / f"seed{s}" / "metrics.json", sr_metrics({"1000": np.full(4, float(s))}, seed=s))
+    save_json(tmp_path / "metrics.json", {**sr_metrics({"1000": np.full(4, 2.5)}), "seeds": [2, 3], "seed": None,
+                                          "method": "sis_local"})
+    r = K.load_run(tmp_path)
+    assert r.seeds == (2, 3) and [m["seed"] for m in r.per_seed] == [2, 3] and r.method == "sis_local"
+    (tmp_path / "seed3" / "metrics.json").unlink()
+    with pytest.raises(UserError, match="lists seed 3 but .*seed3.*metrics.json is missing"):
+        K.load_run(tmp_path)
+
+
+# ---------------------------------------------------------------------------------------- claims
+def _frame(verdicts_by_pair, n_seeds=2, converged_=True, rel=-0.2):
+    """A comparisons frame with the given verdict for every (task, metric, a, b) pair and dataset."""
+    rows = []
+    for (task, metric, a, b), v in verdicts_by_pair.items():
+        for ds in C.DATASETS:
+            for p in (K.SR_POINTS if task == K.SUPER_RESOLUTION else ("",)):
+                d = {K.A_BETTER: -1.0, K.B_BETTER: 1.0, K.NO_DIFF: 0.0}[v]
+                rows.append({"dataset": ds, "task": task, "metric": metric, "points": p, "a": a, "b": b,
+                             "n_meshes": 50, "n_seeds": n_seeds, "n_subsets": 4, "a_mean": 5 + d, "b_mean": 5.0,
+                             "mean_diff": d, "ci_low": d - 0.5, "ci_high": d + 0.5, "seed_ci95": 0.1,
+                             "rel_diff": rel if v != K.NO_DIFF else 0.01, "verdict": v,
+                             "a_converged": converged_, "b_converged": None if b == "bci" else converged_,
+                             "profile": "quick", "size": "small", "a_decoder_params": 1, "b_decoder_params": 1})
+    return pd.DataFrame(rows)
+
+
+PAPER_SAYS = {("reconstruction", "l2_mm", "sis", "tdeform"): K.A_BETTER,
+              ("reconstruction", "l2_mm", "sis", "feastnet"): K.A_BETTER,
+              ("reconstruction", "l2_mm", "sis", "lsa_small"): K.NO_DIFF,
+              ("reconstruction", "time_s", "sis", "lsa_small"): K.A_BETTER,
+              ("reconstruction", "time_s", "sis", "feastnet"): K.A_BETTER,
+              ("reconstruction", "time_s", "sis", "tdeform"): K.A_BETTER,
+              ("super_resolution", "l2_mm", "sis_local", "bci"): K.A_BETTER,
+              ("super_resolution", "l2_mm", "sis_local", "sis_wo_fusion"): K.A_BETTER}
+
+
+def test_claims_reproduced_contradicted_and_gated():
+    df = _frame(PAPER_SAYS)
+    # C4 says SIS is *worse* than LSA-small/FeaStNet on the body: with A better there it is contradicted
+    out = C.claims_frame(df, CFG).set_index("claim")
+    assert list(out.index) == [f"C{i}" for i in range(1, 8)]
+    for c in ("C1", "C2", "C3", "C5", "C6", "C7"):
+        assert out.loc[c, "verdict"] == "reproduced", (c, out.loc[c, "verdict"])
+    assert out.loc["C4", "verdict"] == "contradicted"
+    # one seed: every claim reads inconclusive: single seed, the statistics column keeps the rest
+    one = C.claims_frame(_frame(PAPER_SAYS, n_seeds=1), CFG).set_index("claim")
+    assert all(v.startswith("inconclusive: single seed") for v in one["verdict"])
+    assert one.loc["C1", "statistics"] == "reproduced"
+    # not converged: inconclusive for the L2 claims; timing (C5) does not depend on it
+    nc = C.claims_frame(_frame(PAPER_SAYS, converged_=False), CFG).set_index("claim")
+    assert nc.loc["C6", "verdict"].startswith("inconclusive: not converged (sis_local/")
+    assert nc.loc["C5", "verdict"] == "reproduced"
+    # a missing pair
+    part = df[~((df.b == "sis_wo_fusion") & (df.dataset == "synth_body"))]
+    assert "missing comparisons (synth_body/sis_wo_fusion@500" in C.claims_frame(part, CFG).set_index("claim").loc["C7", "verdict"]
+
+
+def test_on_par_is_a_band_and_a_test():
+    says = dict(PAPER_SAYS)
+    df = _frame(says)
+    out = C.claims_frame(df, CFG).set_index("claim")
+    assert out.loc["C3", "verdict"] == "reproduced"            # not significant, |rel| 1 % ≤ 5 %
+    says[("reconstruction", "l2_mm", "sis", "lsa_small")] = K.B_BETTER
+    out = C.claims_frame(_frame(says, rel=0.2), CFG).set_index("claim")
+    assert out.loc["C3", "verdict"] == "contradicted"          # significant and 20 % apart
+    out = C.claims_frame(_frame(says, rel=0.02), CFG).set_index("claim")
+    assert out.loc["C3", "verdict"].startswith("inconclusive: significant but within ±5 %")
+    wide = K.CompareConfig(bootstrap=2000, on_par_rel=0.0)
+    assert C.claims_frame(_frame(PAPER_SAYS), wide).set_index("claim").loc["C3", "verdict"].startswith("inconclusive")
+
+
+def test_no_significant_difference_is_inconclusive():
+    says = dict(PAPER_SAYS)
+    says[("super_resolution", "l2_mm", "sis_local", "sis_wo_fusion")] = K.NO_DIFF
+    out = C.claims_frame(_frame(says), CFG).set_index("claim")
+    assert out.loc["C7", "verdict"] == "inconclusive: no significant difference in 6 of 6 comparisons"
+
+
+def test_compare_config_rejects_bad_values():
+    with pytest.raises(UserError, match="unknown field"):
+        K.CompareConfig.from_mapping({"bootstrapp": 10})
+    with pytest.raises(UserError, match="level"):
+        K.CompareConfig.from_mapping({"level": 1.5})
+
+
+# ---------------------------------------------------------------------------------------- convergence
+def test_converged_rule():
+    assert converged([10, 5, 3, 2.9, 2.88]) is True                 # last epoch: 0.7 % better than before
+    assert converged([10, 8, 6, 5, 4]) is False                      # last epoch: 20 % better
+    assert converged([10, 8, 6, 5, 4], min_rel_improvement=0.25) is True
+    assert converged([5.0]) is None                                  # one epoch: cannot tell
+    assert converged([10] * 8 + [9.9, 9.0], window=0.2) is False     # window = last 2 epochs
+    assert converged([10] * 8 + [9.9, 9.0], window=0.1) is False
+    assert converged([10] * 8 + [9.0, 9.9], window=0.1) is True      # the best was before the window
