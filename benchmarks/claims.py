@@ -70,10 +70,10 @@ CLAIMS: tuple[Claim, ...] = (
           f"Table I (RTX 2080Ti): COMA {_paper_time('COMA')}; DFAUST {_paper_time('DFAUST')}",
           RECONSTRUCTION, "time_s", "sis", ("lsa_small", "feastnet", "tdeform"), DATASETS, A_BETTER),
     Claim("C6", "super-resolution: SIS local beats BCI at 500, 1,000 and 1,500 input points, both datasets",
-          "§IV-C figure: SIS's L2 below barycentric interpolation at every input size on COMA and DFAUST",
+          "paper §IV, super-resolution figure: SIS's L2 below barycentric interpolation at every input size on COMA and DFAUST",
           SUPER_RESOLUTION, "l2_mm", "sis_local", ("bci",), DATASETS, A_BETTER, SR_POINTS),
     Claim("C7", "ablation: fusion beats SIS w/o at every point count, both datasets",
-          "§IV-C ablation figure: SIS (with feature fusion) below SIS_w/o at every input size on COMA and DFAUST "
+          "paper §IV, ablation figure: SIS (with feature fusion) below SIS_w/o at every input size on COMA and DFAUST "
           "(fusion removed, widths kept)",
           SUPER_RESOLUTION, "l2_mm", "sis_local", ("sis_wo_fusion",), DATASETS, A_BETTER, SR_POINTS),
 )

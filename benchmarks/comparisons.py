@@ -291,7 +291,7 @@ def compare_pair(a: RunRecord, b: RunRecord, metric: str, points: str | None,
         a_mean, b_mean = float(A.mean()), float(B.mean())
         n_meshes = int(D.shape[1])
         seed_diffs = list(D.mean(axis=1))
-        n_subsets = int((a.per_seed[0].get("sr_inputs") or {}).get("repeats", 1)) if points is not None else ""
+        n_subsets = int(a.per_seed[0]["sr_inputs"]["repeats"]) if points is not None else ""
     else:
         raise ValueError(f"unknown metric {metric!r}")
     ref = (a_mean + b_mean) / 2.0

@@ -15,6 +15,7 @@ from typing import Iterable, Sequence
 
 import numpy as np
 import pandas as pd
+from matplotlib.ticker import MaxNLocator
 
 from benchmarks.plots import METHOD_STYLE, plt, save_figure
 from benchmarks.paper import METHOD_LABELS
@@ -112,8 +113,8 @@ def plot_learning_curves(curves: Iterable[dict], stem: Path) -> list[Path]:
         ax.set_title(f"{ds} — {task.replace('_', '-')}", fontsize=9)
         ax.set_xlabel("epoch")
         ax.set_ylabel("validation L2 (mm)")
-        ax.set_yscale("log")
-        ax.grid(alpha=0.3, which="both")
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.grid(alpha=0.3)
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7)
         else:

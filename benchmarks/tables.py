@@ -100,6 +100,13 @@ def seeds_ci(metrics: Mapping[str, Any], key: str = "l2_mm_mean", points: str | 
     return _num(v) if metrics.get("seeds") and len(metrics["seeds"]) > 1 else math.nan
 
 
+def sr_repeats_of(metrics: Mapping[str, Any]) -> float:
+    """Input subsets per test mesh and point count (``sr_inputs.repeats``; a per-seed list for seeds=[..])."""
+    inp = metrics.get("sr_inputs")
+    inp = inp[0] if isinstance(inp, list) and inp else inp
+    return _num(inp.get("repeats")) if isinstance(inp, Mapping) else math.nan
+
+
 def n_seeds(metrics: Mapping[str, Any]) -> int:
     return len(metrics.get("seeds") or []) or (1 if metrics else 0)
 
@@ -180,8 +187,7 @@ def super_resolution_frame(runs: Iterable[Run], points: Sequence[str] = SR_POINT
             rows.append({
                 "dataset": run.dataset, "method": run.method, "points": int(p),
                 "l2_mm": l2, "l2_mm_ci95": ci, "l2_mm_ci95_seeds": seeds_ci(m, "l2_mm_by_points", p),
-                "n_seeds": n_seeds(m), "sr_repeats": (m.get("sr_inputs") or {}).get("repeats")
-                if isinstance(m.get("sr_inputs"), Mapping) else math.nan,
+                "n_seeds": n_seeds(m), "sr_repeats": sr_repeats_of(m),
                 "converged": m.get("converged"), "decoder_params": _num(m.get("decoder_params")),
                 "n_test": len(n_test) if n_test is not None else math.nan,
                 "profile": profile_name(m),

@@ -304,6 +304,12 @@ def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None)
         per_seed.append(m)
     agg = M.aggregate_seeds(per_seed)
     agg["seeds"] = seeds
+    q = out / f"seed{seeds[0]}" / "qualitative.npz"     # the report's qualitative figure: the first seed
+    if q.is_file():
+        from data_pipelines.mesh_io import atomic_path
+
+        with atomic_path(out / "qualitative.npz") as tmp:
+            tmp.write_bytes(q.read_bytes())
     agg["seed"] = None
     save_json(out / "metrics.json", agg)
     return agg

@@ -74,3 +74,14 @@ def test_test_profile_pipeline_fills_both_tables(tmp_path, single_thread):
     for ext in ("png", "pdf"):
         for name in ("super_resolution", "ablation", "qualitative", "spherical"):
             assert (results / "plots" / f"{name}.{ext}").stat().st_size > 0
+    # issue 10: paired comparisons of the paper's pairs, claims with verdicts, learning curves
+    comp = pd.read_csv(results / "tables" / "comparisons.csv")
+    n_ds = len(matrix["datasets"])
+    assert len(comp) == n_ds * (6 + 2 * 3)           # 3 L2 + 3 time pairs; 2 SR pairs × 3 point counts
+    assert set(comp.verdict) <= {"A better", "B better", "no significant difference"}
+    assert (comp.n_seeds == 1).all() and comp.seed_ci95.isna().all()     # one seed: over-seeds CI n/a
+    assert (comp[comp.task == "super_resolution"].n_subsets == 4).all()
+    claims = pd.read_csv(results / "claims.csv")
+    assert list(claims.claim) == [f"C{i}" for i in range(1, 8)]
+    assert all(v.startswith("inconclusive: single seed") for v in claims.verdict)
+    assert (results / "plots" / "learning_curves.png").stat().st_size > 0

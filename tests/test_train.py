@@ -171,3 +171,44 @@ def test_real_super_resolution_methods_share_subsets(tmp_path, real_data):
     assert bci["epochs_trained"] == 0 and bci["decoder_params"] == 0 and bci["dense_mode"] == "upsampled"
     assert sis["dense_mode"] == "decoded" and sis["points"] == bci["points"]
     assert set(sis["l2_mm_by_points"]) == {"500", "1000", "1500"}
+
+
+def test_sr_inputs_are_paired_per_mesh_and_independent_of_batching(tmp_path, real_data):
+    """Issue 10: every test mesh's SR inputs depend only on (seed, split, mesh, repeat, points): BCI
+    scores the same per-mesh errors at any eval batch size, and the comparison with SIS local pairs."""
+    from benchmarks.comparisons import compare_pair, load_run
+
+    ov = ["task=super_resolution", "train.epochs=1", "eval.dense=false", "eval.sr_repeats=2"]
+    a = train(compose_cfg(BASE + ov + ["method=bci", "eval.batch_size=16"], out_dir=tmp_path / "a"), data=real_data)
+    b = train(compose_cfg(BASE + ov + ["method=bci", "eval.batch_size=3"], out_dir=tmp_path / "b"), data=real_data)
+    assert a["l2_mm_per_mesh_by_points"] == b["l2_mm_per_mesh_by_points"]
+    assert a["sr_inputs"] == {"draw": "per_mesh", "seed": 2, "repeats": 2, "noise_mm": 0.0}
+    reps = a["l2_mm_by_points_repeats"]["500"]
+    assert len(reps) == 2 and reps[0] != reps[1]                      # two different draws
+    assert a["l2_mm_by_points"]["500"] == pytest.approx(sum(reps) / 2)
+    c = train(compose_cfg(BASE + ov + ["method=bci", "seed=3"], out_dir=tmp_path / "c"), data=real_data)
+    assert c["l2_mm_per_mesh_by_points"] != a["l2_mm_per_mesh_by_points"]   # another seed: other subsets
+    s = train(compose_cfg(BASE + ov + ["method=sis_local"], out_dir=tmp_path / "s"), data=real_data)
+    row = compare_pair(load_run(tmp_path / "s"), load_run(tmp_path / "a"), "l2_mm", "1000")
+    assert row["n_meshes"] == len(real_data.splits["test"]) and row["n_subsets"] == 2
+    with pytest.raises(UserError, match="seeds"):
+        compare_pair(load_run(tmp_path / "s"), load_run(tmp_path / "c"), "l2_mm", "1000")
+
+
+def test_learning_curves_and_converged(tmp_path, data):
+    """DVCLive curves hold one row per epoch, also after a resume (replayed from the checkpoint)."""
+    from benchmarks.curves import CURVES, converged, read_curve
+
+    full = run(tmp_path / "full", data)
+    rows = read_curve(tmp_path / "full")
+    assert [e for e, _ in rows] == [1, 2, 3]
+    assert full["converged"] == converged([v for _, v in rows])
+    for name in CURVES:
+        assert len(read_curve(tmp_path / "full", name)) == 3, name
+    lr = [v for _, v in read_curve(tmp_path / "full", "lr")]
+    assert lr[0] == pytest.approx(1e-3) and lr[1] == pytest.approx(1e-3 * 0.98)
+    run(tmp_path / "part", data, ["train.stop_after_epoch=2"])
+    resumed = run(tmp_path / "part", data)
+    assert read_curve(tmp_path / "part") == rows and resumed["converged"] == full["converged"]
+    loose = run(tmp_path / "loose", data, ["eval.converged.min_rel_improvement=10.0"])
+    assert loose["converged"] is True
