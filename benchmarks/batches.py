@@ -41,7 +41,9 @@ class BatchMaker:
         if self.sr:
             from data_pipelines.sampling import SuperResolutionSampler
 
-            self.sampler = SuperResolutionSampler(data.part, data.sphere)
+            # paired evaluation draws hundreds of subsets per run: allow more redraws of a part whose
+            # few sampled points miss the centre (identical results whenever 100 would have sufficed)
+            self.sampler = SuperResolutionSampler(data.part, data.sphere, max_redraws=1000)
             self.subset = str(cfg.task.get("subset", "per_batch"))
             self.noise_m = float(cfg.task.get("noise", 0.0) or 0.0) / 1000.0
 

@@ -367,6 +367,19 @@ def setup_run(cfg: DictConfig, out: Path, data: RunData | None = None, build_met
     return device, data, model.to(device), ctx
 
 
+def _converged_of_run(out: Path, cfg: DictConfig, device) -> bool | None:
+    """``converged`` from the training history in checkpoints/last.pt (None without one)."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.curves import converged_from_config
+
+    last = out / "checkpoints" / "last.pt"
+    if not last.is_file():
+        return None
+    history = (load_checkpoint(last, map_location=device).get("state") or {}).get("history") or []
+    return converged_from_config(history, OmegaConf.to_container(cfg.eval, resolve=True))
+
+
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
     """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
     out = out_dir(cfg)
@@ -382,7 +395,8 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
         ck = load_checkpoint(path, map_location=device)
         check_fingerprint(ck, cfg, path)
         model.load_state_dict(ck["model"])
-        extra = {"epochs_trained": int(ck.get("epochs_done", ck.get("epoch", 0))), "checkpoint": which}
+        extra = {"epochs_trained": int(ck.get("epochs_done", ck.get("epoch", 0))), "checkpoint": which,
+                 "converged": _converged_of_run(out, cfg, device)}
     res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)
     metrics = {**labels(cfg, data), **extra, **res}
     save_json(out / "metrics.json", metrics)

@@ -111,7 +111,8 @@ def test_params_entry_point(tmp_path):
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip().splitlines()[-1])
     rows = json.loads(path.read_text())
-    assert [r["method"] for r in rows] == ["sis", "sis_local", "sis_wo_fusion", "lsa_small", "feastnet", "tdeform", "bci"]
+    assert [r["method"] for r in rows] == ["sis", "sis_local", "sis_wo_fusion", "sis_wo_fusion_matched", "lsa_small",
+                                           "feastnet", "tdeform", "bci"]
     by = {r["method"]: r for r in rows}
     for name in B.TABLE1_METHODS:
         assert by[name]["target"] == 40_000 and abs(by[name]["decoder_params"] - 40_000) <= 400

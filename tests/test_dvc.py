@@ -248,7 +248,8 @@ def fake_pipeline(tmp_path_factory):
     root = tmp_path_factory.mktemp("pipeline")
     for rel in ("dvc.yaml", ".dvcignore", ".dvc/config", ".dvc/.gitignore", "conf",
                 "benchmarks/__init__.py", "benchmarks/report.py", "benchmarks/tables.py", "benchmarks/plots.py",
-                "benchmarks/paper.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py", "benchmarks/stages/python",
+                "benchmarks/paper.py", "benchmarks/comparisons.py", "benchmarks/claims.py", "benchmarks/curves.py",
+                "benchmarks/plots_compare.py", "benchmarks/stages/__init__.py", "benchmarks/stages/launch.py", "benchmarks/stages/python",
                 "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py"):
         src, dst = REPO / rel, root / rel
         dst.parent.mkdir(parents=True, exist_ok=True)

@@ -82,13 +82,15 @@ def test_super_resolution_reports_nominal_point_counts_with_shared_subsets(tmp_p
     assert a["dense_mode"] == "decoded" and np.isfinite(a["dense_l2_mm"])
 
 
-def test_super_resolution_noise_and_per_mesh_subsets_change_the_input(tmp_path, data):
+def test_super_resolution_noise_changes_the_input_and_subset_only_training(tmp_path, data):
+    """task.noise changes the evaluation inputs; task.subset governs only the training batches:
+    evaluation always draws per test mesh (paired across methods, issue 10)."""
     build = lambda cfg, d: Interp()
     base = train(compose_cfg(SR, out_dir=tmp_path / "a"), data=data, build_method=build)
     noisy = train(compose_cfg(SR + ["task.noise=1.0"], out_dir=tmp_path / "b"), data=data, build_method=build)
     per_mesh = train(compose_cfg(SR + ["task.subset=per_mesh"], out_dir=tmp_path / "c"), data=data, build_method=build)
-    assert noisy["l2_mm_mean"] != base["l2_mm_mean"]
-    assert per_mesh["l2_mm_per_mesh"] != base["l2_mm_per_mesh"]
+    assert noisy["l2_mm_mean"] != base["l2_mm_mean"] and noisy["sr_inputs"]["noise_mm"] == 1.0
+    assert per_mesh["l2_mm_per_mesh"] == base["l2_mm_per_mesh"]
 
 
 def test_trained_super_resolution_method(tmp_path, data):
