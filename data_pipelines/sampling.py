@@ -178,7 +178,9 @@ class Locator:
             still = []
             for s in range(0, len(todo), chunk):
                 idx = todo[s:s + chunk]
-                _, cand = self.tree.query(q[idx], k=k, workers=-1)
+                # threads only pay off on large queries: per-mesh SR draws (hundreds per run) spent
+                # most of their time starting threads; the result does not depend on ``workers``
+                _, cand = self.tree.query(q[idx], k=k, workers=-1 if len(idx) >= 50_000 else 1)
                 cand = cand.reshape(len(idx), k)
                 best, l, sc = self._score(q[idx], cand)
                 good = sc >= -ACCEPT
