@@ -286,6 +286,18 @@ def _count_phrase(values, noun: str) -> str:
     return f"{k} {noun}{'' if v == [1] else 's'}"
 
 
+def not_converged_sentence(df: pd.DataFrame) -> str:
+    """'**Still improving at their last epoch (†, not converged):** …' for the runs with converged false."""
+    if "converged" not in df:
+        return ""
+    runs = df[df["converged"].map(lambda v: v is False or v is np.False_)][["dataset", "method"]].drop_duplicates()
+    if runs.empty:
+        return ""
+    names = ", ".join(f"{paper.METHOD_LABELS.get(m, m)} on {d}" for d, m in runs.itertuples(index=False))
+    return (f"**Still improving at their last epoch (†, not converged):** {names} — their numbers are not final "
+            "and comparisons with them are provisional.\n")
+
+
 def fmt_seeds_ci(ci: Any, n: Any) -> str:
     """The over-seeds CI cell: '± x (n seeds)' or 'n/a (1 seed)' — never a number for one seed."""
     c, k = _num(ci), int(_num(n)) if math.isfinite(_num(n)) else 0
@@ -351,6 +363,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         "template faces): `decoded` = the continuous method decoded there; `upsampled` = barycentric "
         "upsampling of the method's own template-resolution output (the baseline every method gets).\n",
         f"**{_count_phrase(df['n_seeds'], 'seed')} per run.** Paired differences between methods: `comparisons.md`.\n",
+        not_converged_sentence(df),
         f"Paper columns: {paper.CITATION}; measured on the **real** dataset named in the header "
         f"({', '.join(f'{k} ↔ {v}' for k, v in paper.PAPER_DATASET.items())}) on {paper.HARDWARE}. "
         "They are context for scale, not the same data or hardware.\n",
@@ -416,6 +429,7 @@ def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         "per-mesh errors are averaged over the draws. † = still improving at its last epoch (not converged). "
         f"**{_count_phrase(df['n_seeds'], 'seed')} per run, {_count_phrase(df['sr_repeats'], 'input subset')} per "
         "test mesh and point count.** Paired differences between methods: `comparisons.md`.\n",
+        not_converged_sentence(df),
     ]
     header = ["dataset", "method", "decoder params"] + [f"{p} points" for p in points]
     rows, tex_rows = [], []
