@@ -123,3 +123,18 @@ def test_params_entry_point(tmp_path):
                           "dataset.size=tiny", "params.budget=100", f"out_dir={tmp_path}",
                           f"paths.data={tmp_path / 'nodata'}"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "error: params.budget" in bad.stderr
+
+
+def test_budget_matched_ablation_widths():
+    """method.match_budget: SIS w/o's decoder widths solved to SIS local's decoder count (±1 %);
+    at the quick synth_face widths the plain ablation has about half the decoder (46,861 vs 91,711)."""
+    from methods.budget import sis_local_params, solve_sis_local_matched
+
+    depths, widths = [5, 3, 3], [71, 22, 22]
+    fused = sis_local_params(depths, widths, depths, widths, "paper")[0]
+    plain = sis_local_params(depths, widths, depths, widths, "none")[0]
+    assert (fused, plain) == (91_711, 46_861)
+    matched, target = solve_sis_local_matched(depths, widths, "none")
+    assert target == fused and matched != widths
+    got = sis_local_params(depths, matched, depths, widths, "none")[0]
+    assert abs(got - fused) <= 0.01 * fused
