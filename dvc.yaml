@@ -111,6 +111,7 @@ stages:
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
+      - benchmarks/curves.py
       - methods
       - data_pipelines/errors.py
       - data_pipelines/mesh_io.py
@@ -151,6 +152,7 @@ stages:
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
+      - benchmarks/curves.py
       - methods
       - data_pipelines/errors.py
       - data_pipelines/mesh_io.py
@@ -184,6 +186,10 @@ stages:
       - benchmarks/paper.py
       - benchmarks/layout.py
       - ${paths.runs}/${profile_name}
+      - benchmarks/comparisons.py
+      - benchmarks/claims.py
+      - benchmarks/curves.py
+      - benchmarks/plots_compare.py
       - ${paths.data}/sphere
       - ${paths.data}/prepared
     params:
@@ -192,7 +198,19 @@ stages:
       - paths.results
       - profile_name
       - dataset.size
+      - conf/report.yaml:   # the comparisons' bootstrap, CI level, "on par" band, seeds a claim needs
+          - compare
     outs:
+      - ${paths.results}/tables/comparisons.csv:
+          cache: false
+      - ${paths.results}/tables/comparisons.md:
+          cache: false
+      - ${paths.results}/claims.csv:
+          cache: false
+      - ${paths.results}/claims.md:
+          cache: false
+      - ${paths.results}/plots/learning_curves.pdf:
+          cache: false
       - ${paths.results}/tables/table1.csv:
           cache: false
       - ${paths.results}/tables/table1.md:
@@ -236,3 +254,12 @@ stages:
           cache: false
       - ${paths.results}/plots/spherical.png:
           cache: false
+      - ${paths.results}/plots/learning_curves.png:
+          cache: false
+
+# Learning curves of every trained run (DVCLive, benchmarks/curves.py): the train stages copy each
+# run's dvclive/plots/metrics/*.tsv (train_loss, val_l2_mm, lr, epoch_s per epoch) to
+# results/curves/<task>/<dataset>/<method>[/seed<k>]/; `dvc plots show` / `dvc plots diff` read them.
+plots:
+  - results/curves:
+      x: step

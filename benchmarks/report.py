@@ -49,6 +49,21 @@ REQUIRED = {
     SUPER_RESOLUTION: ("l2_mm_by_points",),
 }
 QUALITATIVE_METHODS = ("sis_local", "bci")
+OPTIONAL_SR_METHODS = ("sis_wo_fusion_matched",)   # budget-matched ablation: reported when its run exists
+COMPARE_CONFIG = Path(__file__).resolve().parents[1] / "conf" / "report.yaml"
+
+
+def load_compare_config(path: Path = COMPARE_CONFIG):
+    """The ``compare`` node of conf/report.yaml (bootstrap, CI level, "on par" band, seeds a claim needs)."""
+    from benchmarks.comparisons import CompareConfig
+
+    path = Path(path)
+    if not path.is_file():
+        raise UserError(f"{path}: not found (the report's comparison settings)")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict) or not isinstance(data.get("compare", {}), dict):
+        raise UserError(f"{path}: expected a mapping with a 'compare' mapping")
+    return CompareConfig.from_mapping(data.get("compare"), f"{path}: compare")
 
 
 def load_matrix(path: Path = MATRIX_FILE) -> dict[str, Any]:
@@ -230,6 +245,8 @@ def collect_runs(records: Sequence[RunRecord], task: str, datasets: Sequence[str
     for ds in datasets:
         for method in methods:
             r = mine.get((ds, method))
+            if r is None and method in OPTIONAL_SR_METHODS:   # reported only where its run exists
+                continue
             if r is None:
                 where = _expected_dir(records, ds, task, method)
                 missing.append(str(where))
@@ -426,8 +443,29 @@ def sphere_map_comparison(out_root: Path):
     return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")
 
 
+def report_comparisons(runs: Sequence[Run], out_root: Path, cfg) -> tuple[list[Path], Any]:
+    """tables/comparisons.{csv,md}, claims.{csv,md}, plots/learning_curves.{png,pdf} (issue 10)."""
+    from benchmarks import claims, comparisons, curves, plots_compare
+
+    records = [comparisons.load_run(Path(r.run_dir), r.metrics, {"task": r.task, "dataset": r.dataset, "method": r.method})
+               for r in runs if r.metrics is not None]
+    comp = comparisons.comparisons_frame(records, cfg)
+    written = comparisons.write_comparisons(comp, Path(out_root) / "tables", cfg)
+    written += claims.write_claims(claims.claims_frame(comp, cfg), out_root, cfg)
+    lc = []
+    for rec in records:
+        dirs = [Path(rec.path) / f"seed{s}" for s in rec.seeds] if rec.metrics.get("seeds") else [Path(rec.path)]
+        seeds = [curves.read_curve(d) for d in dirs]
+        if any(seeds):
+            lc.append({"dataset": rec.dataset, "task": rec.task, "method": rec.method,
+                       "converged": rec.metrics.get("converged"), "seeds": seeds})
+    written += plots_compare.plot_learning_curves(lc, Path(out_root) / "plots" / "learning_curves")
+    return written, comp
+
+
 def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, size: str | None = None,
-           strict: bool = True, sweeps_root: Path | None = None, profile: str | None = None) -> list[Path]:
+           strict: bool = True, sweeps_root: Path | None = None, profile: str | None = None,
+           compare=None) -> list[Path]:
     """Write every results/ file from the runs found under ``runs_root`` (``discover_runs``; one
     profile: ``profile`` or the only one there); returns the paths written. Every check that can
     fail runs before the first file is written."""
@@ -458,10 +496,16 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
     written += tables.write_table1(tables.table1_frame(recon), tab)
     sr_df = tables.super_resolution_frame(sr)
     written += tables.write_super_resolution(sr_df, tab)
-    written += plots.plot_points_curves(sr_df, ["sis_local", "bci"], fig / "super_resolution",
-                                        "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
-    written += plots.plot_points_curves(sr_df, ["sis_local", "sis_wo_fusion"], fig / "ablation",
-                                        "Ablation: SIS with vs without feature fusion")
+    # paired comparisons + claims + learning curves; the SR and ablation figures plot the same paired numbers
+    from benchmarks import plots_compare
+    from benchmarks.comparisons import CompareConfig
+
+    more, comp = report_comparisons([*recon, *sr], out_root, compare or CompareConfig())
+    written += more
+    written += plots_compare.plot_paired(comp, "sis_local", ["bci"], fig / "super_resolution",
+                                         "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
+    written += plots_compare.plot_paired(comp, "sis_local", ["sis_wo_fusion", *OPTIONAL_SR_METHODS], fig / "ablation",
+                                         "Ablation: SIS with vs without feature fusion")
     written += tables.write_per_part(pd.concat([tables.per_part_frame([*recon, *sr]), sphere_map_comparison(out_root)],
                                                ignore_index=True), tab)
 
@@ -531,11 +575,15 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 |---|---|---|
 | `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/<profile>/<dataset>-<size>/reconstruction/<method>/seed<k>/metrics.json` (every run found there) |
 | `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/<profile>/<dataset>-<size>/super_resolution/<method>/seed<k>/metrics.json` |
+| `tables/comparisons.{csv,md}` | paired comparisons of the methods the paper compares (SIS vs LSA-small, FeaStNet, TDeform: L2 and inference time; SIS local vs BCI and vs SIS w/o fusion per input size): mean per-mesh difference A − B with its 95 % CI (paired bootstrap over test meshes, nested over seeds), the CI over seeds, and a verdict `A better` / `B better` / `no significant difference` | `report` stage (`benchmarks/comparisons.py`), settings in `conf/report.yaml` |
+| `claims.{csv,md}` | the paper's claims C1…C7 with the paper's evidence, ours (paired differences, profile, seeds, converged) and a verdict `reproduced` / `contradicted` / `inconclusive: <why>` | `report` stage (`benchmarks/claims.py`), from the comparisons |
+| `plots/learning_curves.{png,pdf}` | validation L2 per epoch of every trained run, one panel per dataset × task († = not converged) | `report` stage, from each run's DVCLive curves (`dvclive/`) |
+| `curves/<task>/<dataset>/<method>/seed<k>/*.tsv` | DVCLive learning curves (train_loss, val_l2_mm, lr, epoch_s per epoch): `dvc plots show` | the `train_*` stages |
 | `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from; column `sphere_map` (auto = the paper's conformal map, balanced = area-corrected); also the rows of the sphere-map comparison (`runs/sphere_map/` below) | `report` stage, from each run's `l2_mm_by_part` |
 | `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/<profile>/<dataset>-<size>/params/params.json` (`count_params` stage: `python -m benchmarks.params`) |
 | `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
-| `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset | `report` stage |
-| `plots/ablation.{png,pdf}` | L2 vs input points, SIS with vs without feature fusion | `report` stage |
+| `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset, and below it the paired difference with its CI and verdict (the numbers of `comparisons.csv`) | `report` stage |
+| `plots/ablation.{png,pdf}` | the same for SIS with vs without feature fusion (decoder parameter counts in the legend; the budget-matched SIS w/o when its run exists) | `report` stage |
 | `plots/qualitative.{png,pdf}` | per-vertex error colour maps of test mesh 0, SIS (local) vs BCI, 1000 input points | `report` stage, from each run's `qualitative.npz` |
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
@@ -589,6 +637,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
                     help="also aggregate the DVC experiments NAME, NAME-1, NAME-2, … (a queued sweep)")
     ap.add_argument("--no-runs", action="store_true", help="only aggregate --sweeps / --dvc-sweep")
     ap.add_argument("--allow-missing", action="store_true", help="partial tables with 'missing' rows instead of an error")
+    ap.add_argument("--compare-config", type=Path, default=COMPARE_CONFIG,
+                    help="YAML with a 'compare' node: paired-comparison and claim settings (default conf/report.yaml)")
     args = ap.parse_args(argv)
     if args.no_runs:
         if args.sweeps is None and args.dvc_sweep is None:
@@ -598,7 +648,8 @@ def main(argv: Sequence[str] | None = None) -> list[Path]:
         if args.size is not None and args.data is None:
             ap.error("--size needs --data")
         written = report(args.runs, args.out, data_root=args.data, size=args.size,
-                         strict=not args.allow_missing, sweeps_root=args.sweeps, profile=args.profile)
+                         strict=not args.allow_missing, sweeps_root=args.sweeps, profile=args.profile,
+                         compare=load_compare_config(args.compare_config))
     if args.dvc_sweep is not None:
         written += report_dvc_sweep(args.dvc_sweep, args.out)
     for p in written:

@@ -461,6 +461,29 @@ def finish_work_dir(work: Path, out: Path) -> None:
         parent = parent.parent
 
 
+def publish_curves(item: Mapping[str, str], cfg) -> Path:
+    """Copy the run's DVCLive curves (``seed<k>/dvclive/plots/metrics/*.tsv``) to
+    <paths.results>/curves/<task>/<dataset>/<method>/seed<k>/ (git; dvc.yaml's top-level ``plots``),
+    replacing the previous copy; a run with nothing trained (BCI) has none."""
+    import shutil
+
+    from data_pipelines.mesh_io import atomic_dir
+
+    src = method_dir(item, cfg)
+    dst = results_dir(cfg) / "curves" / item["task"] / item["dataset"] / item["method"]
+    found = sorted(p for p in src.rglob("dvclive/plots/metrics/*.tsv") if p.is_file())
+    if not found:
+        shutil.rmtree(dst, ignore_errors=True)
+        return dst
+    with atomic_dir(dst, overwrite=True) as tmp:
+        for f in found:
+            rel = f.relative_to(src).parts[:-4]          # ("seed<k>",)
+            out = Path(tmp, *rel, f.name)
+            out.parent.mkdir(parents=True, exist_ok=True)
+            out.write_bytes(f.read_bytes())
+    return dst
+
+
 def parse_item(tokens: Sequence[str]) -> dict[str, str]:
     item = {}
     for tok in tokens:
@@ -506,6 +529,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.stage == "train":
         finish_work_dir(work, out)
         print(f"published {publish_metrics(item, cfg)}")
+        print(f"published {publish_curves(item, cfg)}")
     if args.stage == "count_params":
         path = params_dir(item, cfg) / "params.json"
         if not path.is_file() or not isinstance(json.loads(path.read_text()), list):
