@@ -174,14 +174,15 @@ def _get(d: Mapping, keys: Sequence[str]):
 def discover_runs(root: Path) -> list[RunRecord]:
     """Every run under ``root``: each folder with a ``metrics.json``, except the seed folders a
     multi-seed run aggregates (``<run>/seed<k>/`` with k in its ``seeds``), Hydra sweep jobs
-    (folders under a ``multirun.yaml``: ``--sweeps`` reports those) and hidden folders (``.hydra``,
-    ``.inprogress``: DVC-launched runs not finished yet). Sorted by path."""
+    (folders under a ``multirun.yaml``: ``--sweeps`` reports those), hidden folders (``.hydra``,
+    ``.inprogress``: DVC-launched runs not finished yet) and a run's DVCLive folder (``dvclive/``, whose
+    metrics.json holds the last epoch's curve values). Sorted by path."""
     root = Path(root)
     if not root.is_dir():
         raise UserError(f"{root}: runs folder not found")
     # hidden folders (.hydra, the DVC launcher's unfinished .inprogress/ runs) hold no finished run
     paths = sorted(p for p in root.rglob("metrics.json")
-                   if not any(part.startswith(".") for part in p.relative_to(root).parts)
+                   if not any(part.startswith(".") or part == "dvclive" for part in p.relative_to(root).parts)
                    and not any((q / "multirun.yaml").is_file() for q in p.parents if q == root or root in q.parents))
     found = []
     for path in paths:
