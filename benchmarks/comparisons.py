@@ -29,6 +29,7 @@ import numpy as np
 import pandas as pd
 
 from data_pipelines.errors import UserError
+from data_pipelines.mesh_io import read_json
 
 RECONSTRUCTION, SUPER_RESOLUTION = "reconstruction", "super_resolution"
 SR_POINTS = ("500", "1000", "1500")
@@ -80,8 +81,8 @@ class CompareConfig:
 # records: the one reader of run folders
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
-class RunRecord:
-    """One run: labels, seeds, its folder, the (aggregate) metrics and one metrics dict per seed."""
+class PairedRun:
+    """One run as a paired comparison reads it (``load_run``): labels, seeds, its folder, the (aggregate) metrics and one metrics dict per seed."""
 
     dataset: str
     size: str
@@ -95,19 +96,13 @@ class RunRecord:
     timing: tuple[Mapping[str, Any] | None, ...] = field(default=())
 
 
-def _read_json(path: Path) -> Any:
-    try:
-        return json.loads(Path(path).read_text())
-    except json.JSONDecodeError as exc:
-        raise UserError(f"{path}: not valid JSON ({exc})") from None
-
 
 def _profile(m: Mapping[str, Any]) -> str:
     p = m.get("profile")
     return str(p.get("name") if isinstance(p, Mapping) else p or "")
 
 
-def load_run(path: Path, metrics: Mapping[str, Any] | None = None, labels: Mapping[str, str] | None = None) -> RunRecord:
+def load_run(path: Path, metrics: Mapping[str, Any] | None = None, labels: Mapping[str, str] | None = None) -> PairedRun:
     """The record of the run folder ``path`` (``metrics``: its metrics.json, if already read;
     ``labels``: task / dataset / method the caller knows from the layout, used where metrics.json
     has none).
@@ -116,7 +111,7 @@ def load_run(path: Path, metrics: Mapping[str, Any] | None = None, labels: Mappi
     each with its own metrics.json (and timing.json); both layouts give one entry per seed.
     """
     path = Path(path)
-    m = dict(metrics) if metrics is not None else _read_json(path / "metrics.json")
+    m = dict(metrics) if metrics is not None else read_json(path / "metrics.json")
     if not isinstance(m, dict):
         raise UserError(f"{path / 'metrics.json'}: expected a JSON object")
     seeds = m.get("seeds")
@@ -126,22 +121,22 @@ def load_run(path: Path, metrics: Mapping[str, Any] | None = None, labels: Mappi
             sub = path / f"seed{int(s)}"
             if not (sub / "metrics.json").is_file():
                 raise UserError(f"{path / 'metrics.json'}: lists seed {s} but {sub / 'metrics.json'} is missing")
-            per_seed.append(_read_json(sub / "metrics.json"))
-            timing.append(_read_json(sub / "timing.json") if (sub / "timing.json").is_file() else None)
+            per_seed.append(read_json(sub / "metrics.json"))
+            timing.append(read_json(sub / "timing.json") if (sub / "timing.json").is_file() else None)
         seeds_t = tuple(int(s) for s in seeds)
     else:
         per_seed = [m]
-        timing = [_read_json(path / "timing.json") if (path / "timing.json").is_file() else None]
+        timing = [read_json(path / "timing.json") if (path / "timing.json").is_file() else None]
         seeds_t = (int(m["seed"]),) if m.get("seed") is not None else ()
     lab = lambda k: str(m.get(k) or (labels or {}).get(k) or "")  # noqa: E731
-    return RunRecord(lab("dataset"), lab("size"), _profile(m), lab("task"), lab("method"), seeds_t, str(path), m,
+    return PairedRun(lab("dataset"), lab("size"), _profile(m), lab("task"), lab("method"), seeds_t, str(path), m,
                      tuple(per_seed), tuple(timing))
 
 
 # --------------------------------------------------------------------------------------------
 # per-mesh values and identity checks
 # --------------------------------------------------------------------------------------------
-def per_mesh(rec: RunRecord, metric: str, points: str | None, other: RunRecord) -> np.ndarray:
+def per_mesh(rec: PairedRun, metric: str, points: str | None, other: PairedRun) -> np.ndarray:
     """(seeds, meshes) errors of ``rec``; a missing field is an error naming both runs."""
     rows = []
     for s, m in zip(rec.seeds or (None,), rec.per_seed):
@@ -160,7 +155,7 @@ def per_mesh(rec: RunRecord, metric: str, points: str | None, other: RunRecord) 
     return np.stack(rows)
 
 
-def check_comparable(a: RunRecord, b: RunRecord) -> None:
+def check_comparable(a: PairedRun, b: PairedRun) -> None:
     """Same dataset, size, profile, task, seeds, test split and SR input subsets, or one UserError
     naming both runs and what differs."""
     def differ(what: str, va: Any, vb: Any) -> None:
@@ -234,7 +229,7 @@ def verdict(ci_low: float, ci_high: float) -> str:
     return NO_DIFF
 
 
-def _timing_bootstrap(a: RunRecord, b: RunRecord, cfg: CompareConfig) -> tuple[float, float, float, list[float]]:
+def _timing_bootstrap(a: PairedRun, b: PairedRun, cfg: CompareConfig) -> tuple[float, float, float, list[float]]:
     """Inference time: per seed, median of A's repeats − median of B's; repeats resampled within
     each run (and seeds across, when several)."""
     rep_a, rep_b, diffs = [], [], []
@@ -270,7 +265,7 @@ def _timing_bootstrap(a: RunRecord, b: RunRecord, cfg: CompareConfig) -> tuple[f
     return float(np.mean(diffs)), float(lo), float(hi), diffs
 
 
-def compare_pair(a: RunRecord, b: RunRecord, metric: str, points: str | None,
+def compare_pair(a: PairedRun, b: PairedRun, metric: str, points: str | None,
                  cfg: CompareConfig = CompareConfig()) -> dict[str, Any]:
     """One row of the comparisons table (see ``COLUMNS``)."""
     check_comparable(a, b)
@@ -307,7 +302,7 @@ def compare_pair(a: RunRecord, b: RunRecord, metric: str, points: str | None,
     }
 
 
-def comparisons_frame(records: Iterable[RunRecord], cfg: CompareConfig = CompareConfig(),
+def comparisons_frame(records: Iterable[PairedRun], cfg: CompareConfig = CompareConfig(),
                       pairs: Sequence[tuple[str, str, str, str]] = PAIRS) -> pd.DataFrame:
     """Every pair of ``pairs`` whose two runs are among ``records``, per dataset (and point count)."""
     by_key = {}

@@ -31,7 +31,7 @@ import yaml
 from benchmarks import plots, tables
 from benchmarks.tables import Run
 from data_pipelines.errors import UserError, report_user_errors
-from data_pipelines.mesh_io import atomic_path
+from data_pipelines.mesh_io import atomic_path, read_json
 
 MATRIX_FILE = Path(__file__).resolve().parent / "stages" / "matrix.yaml"
 #: Row order of the tables (presentation only; runs of other datasets / methods follow, sorted).
@@ -113,12 +113,6 @@ class RunRecord:
         return self.task, self.dataset, self.method
 
 
-def _read_json(path: Path):
-    try:
-        return json.loads(Path(path).read_text())
-    except (OSError, ValueError) as exc:
-        raise UserError(f"{path}: not valid JSON ({exc})") from None
-
 
 def _variant(run: Path) -> str:
     """The run's own overrides (``.hydra/overrides.yaml``) that change what it computes."""
@@ -142,7 +136,7 @@ def _labels(path: Path, metrics: Mapping[str, Any]) -> dict[str, Any]:
     cfg = {}
     run_json = path.parent / "run.json"
     if run_json.is_file():
-        cfg = (_read_json(run_json) or {}).get("config") or {}
+        cfg = (read_json(run_json) or {}).get("config") or {}
     sub = lambda *keys: _get(cfg, keys)  # noqa: E731
     out = {
         "dataset": metrics.get("dataset") or sub("dataset", "name"),
@@ -186,7 +180,7 @@ def discover_runs(root: Path) -> list[RunRecord]:
                    and not any((q / "multirun.yaml").is_file() for q in p.parents if q == root or root in q.parents))
     found = []
     for path in paths:
-        metrics = _read_json(path)
+        metrics = read_json(path)
         if not isinstance(metrics, dict):
             raise UserError(f"{path}: expected a JSON object")
         found.append(RunRecord(**_labels(path, metrics), variant=_variant(path.parent), path=path.parent,
@@ -484,7 +478,7 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
         g = _group_dir(records, ds)
         path = (g if g is not None else runs_root / f"{ds}-{sizes[ds][0]}") / "params" / "params.json"
         if path.is_file():
-            data = _read_json(path)
+            data = read_json(path)
             if not isinstance(data, list):
                 raise UserError(f"{path}: expected a JSON list of per-method counts")
             counts[ds] = data

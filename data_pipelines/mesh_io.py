@@ -168,6 +168,14 @@ def save_npy(path: str | os.PathLike, array: np.ndarray) -> None:
             np.save(fh, array)
 
 
+def read_json(path: str | os.PathLike):
+    """Parse a JSON file; an unreadable or invalid file is one UserError naming it."""
+    try:
+        return json.loads(Path(path).read_text())
+    except (OSError, ValueError) as exc:
+        raise UserError(f"{path}: not valid JSON ({exc})") from None
+
+
 def save_json(path: str | os.PathLike, obj) -> None:
     """Write JSON atomically (sorted keys, indent 2, trailing newline)."""
     with atomic_path(path) as tmp:

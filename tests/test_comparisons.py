@@ -27,10 +27,10 @@ def sr_metrics(per_mesh_by_points, seed=2, repeats=4, **kw):
 
 
 def rec(method, per_seed, path=None, seeds=None):
-    """A RunRecord from per-seed metrics dicts (no folder needed)."""
+    """A PairedRun from per-seed metrics dicts (no folder needed)."""
     m0 = per_seed[0]
     seeds = tuple(seeds or [m["seed"] for m in per_seed])
-    return K.RunRecord(m0["dataset"], m0["size"], m0["profile"], m0["task"], method, seeds,
+    return K.PairedRun(m0["dataset"], m0["size"], m0["profile"], m0["task"], method, seeds,
                        path or f"runs/{m0['task']}/{m0['dataset']}/{method}", {**m0, "method": method},
                        tuple(per_seed))
 
@@ -107,10 +107,10 @@ def test_bootstrap_is_deterministic():
 def test_timing_comparison_uses_the_repeats():
     base = {"dataset": "synth_face", "size": "small", "profile": "quick", "task": "reconstruction", "seed": 2,
             "n_test": 10, "l2_mm_per_mesh": [1.0] * 10}
-    a = K.RunRecord("synth_face", "small", "quick", "reconstruction", "sis", (2,), "a",
+    a = K.PairedRun("synth_face", "small", "quick", "reconstruction", "sis", (2,), "a",
                     {**base, "test_set_inference_s": 1.0}, ({**base, "test_set_inference_s": 1.0},),
                     ({"inference": {"repeats_s": [0.99, 1.0, 1.01]}},))
-    b = K.RunRecord("synth_face", "small", "quick", "reconstruction", "tdeform", (2,), "b",
+    b = K.PairedRun("synth_face", "small", "quick", "reconstruction", "tdeform", (2,), "b",
                     {**base, "test_set_inference_s": 2.0}, ({**base, "test_set_inference_s": 2.0},),
                     ({"inference": {"repeats_s": [1.98, 2.0, 2.03]}},))
     row = K.compare_pair(a, b, "time_s", None, CFG)
