@@ -583,28 +583,10 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
 | `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames; `dataset_synth_face.png` is generator 5 (lips rolled inward into the mouth, flared saddle neck, like COMA's template) | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
-| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | by hand, commands below (not a DVC stage) |
+| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | `sh benchmarks/studies/sphere_map.sh`, then `dvc repro -f report` (not a DVC stage) |
 | `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`) | the `train_*` stages |
 
-**Sphere map and SIS (issue 9).** The area-balanced sphere map (`sphere_map=balanced`: on every
-synth_body part sphere edges ≥ 1e-3 and log-area std ≤ 1.0, where the conformal map has edges of
-4e-6 and log-area std 6.5 on the limbs; limb angle error 15–22° → 34–36°) did not improve SIS on
-synth_body in the quick profile: reconstruction L2 22.36 → 22.91 mm (SIS), super-resolution
-11.19 → 11.31 mm (SIS local, 1,000 points), arms 49.8/56.2 → 56.5/54.5 mm and 49.1/13.8 → 48.7/12.9 mm
-(left/right; one seed, 5 epochs), so the default stays the paper's conformal map (rows
-`sphere-map comparison` in `tables/per_part.md`). Commands (the data under an ignored folder):
-
-```bash
-D=runs/sphere_map/data; P=$D/prepared/synth_body-small
-python -m data_pipelines.prepare dataset=synth_body paths.data=$D
-python -m data_pipelines.parameterize mesh=$P/template.ply labels=$P/labels.npy part_names=[head,torso,left_arm,right_arm,left_leg,right_leg] out=$D/sphere/synth_body-small-auto
-python -m data_pipelines.parameterize ... out=$D/sphere/synth_body-small-balanced map_method=balanced
-python -m data_pipelines.hierarchy mesh=$P/template.ply out=$D/hierarchy/synth_body-small
-python -m benchmarks.train dataset=synth_body method=sis task=reconstruction profile=quick paths.data=$D paths.sphere=$D/sphere/synth_body-small-<map> sphere_map=<map> hydra.run.dir=runs/sphere_map/<map>/reconstruction/synth_body/sis
-# the same with method=sis_local task=super_resolution; <map> = auto | balanced
-```
-
-This folder is the quick profile's (the committed default); the pipeline on another profile writes
+{sphere_map}This folder is the quick profile's (the committed default); the pipeline on another profile writes
 the same files under `results/<profile>/` (`paths.results`), so they never overwrite these.
 
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
@@ -612,10 +594,41 @@ Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded,
 """
 
 
+def sphere_map_sentence(out_root: Path) -> str:
+    """The README's paragraph on the sphere-map comparison runs, from their metrics.json (empty when
+    there are none)."""
+    root = Path(out_root) / SPHERE_MAP_RUNS
+    runs = {(p.parent.relative_to(root).parts[0], p.parent.relative_to(root).parts[1]): read_json(p)
+            for p in sorted(root.glob("*/*/synth_body/*/metrics.json"))}
+    need = [(m, t) for m in ("auto", "balanced") for t in (RECONSTRUCTION, SUPER_RESOLUTION)]
+    if any(k not in runs for k in need):
+        return ""
+
+    def l2(m):
+        return float(m["l2_mm_by_points"]["1000"]["mean"] if isinstance(m["l2_mm_by_points"]["1000"], dict)
+                     else m["l2_mm_by_points"]["1000"]) if "l2_mm_by_points" in m else float(m["l2_mm_mean"])
+
+    def arms(m):
+        by = m.get("l2_mm_by_part") or {}
+        return "/".join(f"{by[k]:.1f}" for k in ("left_arm", "right_arm") if k in by)
+
+    rec = {k: runs[(k, RECONSTRUCTION)] for k in ("auto", "balanced")}
+    sr = {k: runs[(k, SUPER_RESOLUTION)] for k in ("auto", "balanced")}
+    better = l2(rec["balanced"]) < l2(rec["auto"]) and l2(sr["balanced"]) < l2(sr["auto"])
+    return (f"**Sphere map and SIS (issue 9).** With the area-balanced sphere map (`sphere_map=balanced`) instead "
+            f"of the conformal one, SIS on synth_body (quick profile, one seed) goes from {l2(rec['auto']):.2f} to "
+            f"{l2(rec['balanced']):.2f} mm (reconstruction; arms {arms(rec['auto'])} → {arms(rec['balanced'])} mm, "
+            f"left/right) and SIS (local) from {l2(sr['auto']):.2f} to {l2(sr['balanced']):.2f} mm (1,000 points; "
+            f"arms {arms(sr['auto'])} → {arms(sr['balanced'])} mm): "
+            + ("better on synth_body; " if better else "not better; ")
+            + "the default stays the paper's conformal map unless balanced is measured better on both datasets "
+            "(rows `sphere-map comparison` in `tables/per_part.md`; `sh benchmarks/studies/sphere_map.sh`).\n\n")
+
+
 def write_readme(out_root: Path, with_data: bool) -> Path:
     path = Path(out_root) / "README.md"
     with atomic_path(path) as tmp:
-        tmp.write_text(README, encoding="utf-8")
+        tmp.write_text(README.replace("{sphere_map}", sphere_map_sentence(out_root)), encoding="utf-8")
     return path
 
 
