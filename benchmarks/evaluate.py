@@ -381,6 +381,20 @@ def _converged_of_run(out: Path, cfg: DictConfig, device) -> bool | None:
     return converged_from_config(history, OmegaConf.to_container(cfg.eval, resolve=True))
 
 
+def load_run_weights(model, run: Path, cfg: DictConfig, device, purpose: str) -> tuple[dict, str]:
+    """Load the run's ``eval.checkpoint`` (best | last) into ``model`` after checking that it was
+    trained with this config; returns (checkpoint, which)."""
+    which = str(cfg.eval.get("checkpoint", "best"))
+    path = Path(run) / "checkpoints" / f"{which}.pt"
+    if not path.is_file():
+        raise UserError(f"{path}: no checkpoint to {purpose}; train first with `python -m benchmarks.train` "
+                        "and the same overrides and hydra.run.dir")
+    ck = load_checkpoint(path, map_location=device)
+    check_fingerprint(ck, cfg, path)
+    model.load_state_dict(ck["model"])
+    return ck, which
+
+
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
     """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
     out = out_dir(cfg)
@@ -389,13 +403,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     device, data, model, ctx = setup_run(cfg, out, data, build_method)
     extra: dict[str, Any] = {}
     if is_trainable(model):
-        which = str(cfg.eval.get("checkpoint", "best"))
-        path = out / "checkpoints" / f"{which}.pt"
-        if not path.is_file():
-            raise UserError(f"{path}: no checkpoint to evaluate; train first with `python -m benchmarks.train` and the same overrides and hydra.run.dir")
-        ck = load_checkpoint(path, map_location=device)
-        check_fingerprint(ck, cfg, path)
-        model.load_state_dict(ck["model"])
+        ck, which = load_run_weights(model, out, cfg, device, "evaluate")
         extra = {"epochs_trained": int(ck.get("epochs_done", ck.get("epoch", 0))), "checkpoint": which,
                  "converged": _converged_of_run(out, cfg, device)}
     res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)

@@ -70,8 +70,7 @@ def export_dense_mesh(cfg, level: int, out: str | Path, mesh: int = 0, split: st
     """Decode mesh ``mesh`` of ``split`` on the ``level``-times subdivided template and write ``out``
     (.ply, metres). Returns a summary (points, faces, seconds)."""
     from benchmarks.batches import BatchMaker, actual_points
-    from benchmarks.evaluate import check_fingerprint, is_trainable, out_dir, setup_run
-    from benchmarks.runtime import load_checkpoint
+    from benchmarks.evaluate import is_trainable, load_run_weights, out_dir, setup_run
     from data_pipelines.mesh_io import write_ply
     from methods.decode import check_decodable, decode_chunked
 
@@ -89,13 +88,7 @@ def export_dense_mesh(cfg, level: int, out: str | Path, mesh: int = 0, split: st
     if not 0 <= int(mesh) < len(X):
         raise UserError(f"--mesh {mesh}: the {split} split has meshes 0..{len(X) - 1}")
     if is_trainable(model):
-        which = str(cfg.eval.get("checkpoint", "best"))
-        path = run / "checkpoints" / f"{which}.pt"
-        if not path.is_file():
-            raise UserError(f"{path}: no checkpoint to decode; train the run first (python -m benchmarks.train)")
-        ck = load_checkpoint(path, map_location=device)
-        check_fingerprint(ck, cfg, path)
-        model.load_state_dict(ck["model"])
+        load_run_weights(model, run, cfg, device, "decode")
     model.eval()
     t0 = time.perf_counter()
     face_ids, bary, F_sub = midpoint_subdivision(data.F, int(level))
