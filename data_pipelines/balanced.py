@@ -33,6 +33,8 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
+from data_pipelines.spherical import _face_areas   # spherical imports this module only inside functions
+
 __all__ = ["balanced_map", "area_figures", "vertex_colouring"]
 
 
@@ -49,11 +51,7 @@ def _corner_cot(V: np.ndarray, F: np.ndarray) -> np.ndarray:
 
 def area_figures(V: np.ndarray, F: np.ndarray, S: np.ndarray) -> tuple[float, float]:
     """(std of log(normalised chordal sphere area / normalised mesh area), min sphere edge) over F."""
-    def areas(X):
-        a, b, c = X[F[:, 0]], X[F[:, 1]], X[F[:, 2]]
-        return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
-
-    As, Am = areas(S), areas(V)
+    As, Am = _face_areas(S, F), _face_areas(V, F)
     with np.errstate(divide="ignore", invalid="ignore"):
         r = np.log((As / As.sum()) / (Am / Am.sum()))
     r = r[np.isfinite(r)]

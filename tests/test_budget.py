@@ -106,7 +106,7 @@ def test_params_entry_point(tmp_path):
     """One subprocess: the Hydra app prints a table to stderr and the JSON path as stdout's last line."""
     out = subprocess.run(
         [sys.executable, "-m", "benchmarks.params", "dataset=synth_face", "dataset.size=tiny",
-         "params.budget=40000", f"out_dir={tmp_path}", f"paths.data={tmp_path / 'nodata'}"],
+         "params.budget=40000", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path}", f"paths.data={tmp_path / 'nodata'}"],
         cwd=REPO, capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     path = Path(out.stdout.strip().splitlines()[-1])
@@ -120,7 +120,7 @@ def test_params_entry_point(tmp_path):
     assert by["lsa_small"]["continuous"] is False and by["sis"]["continuous"] is True
     assert "lsa_small" in out.stderr and "decoder" in out.stderr
     bad = subprocess.run([sys.executable, "-m", "benchmarks.params", "dataset=synth_face",
-                          "dataset.size=tiny", "params.budget=100", f"out_dir={tmp_path}",
+                          "dataset.size=tiny", "params.budget=100", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path}",
                           f"paths.data={tmp_path / 'nodata'}"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "error: params.budget" in bad.stderr
 
