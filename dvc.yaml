@@ -45,6 +45,7 @@ stages:
         - benchmarks/stages/launch.py
         - data_pipelines/parameterize.py
         - data_pipelines/spherical.py
+        - data_pipelines/balanced.py
         - data_pipelines/holes.py
         - data_pipelines/topology.py
         - data_pipelines/mesh_io.py
