@@ -10,6 +10,7 @@ paths:
   prepared: data/prepared/synth_face-small
   sphere: data/sphere/synth_face-small
   hierarchy: data/hierarchy/synth_face-small
+  variant_subdir: ''
 train:
   epochs: 5
   batch_size: 16
@@ -30,6 +31,7 @@ params:
   count: decoder
   budget_scale: 0.125
   budget: null
+  min_channels: null
 eval:
   batch_size: 64
   checkpoint: best
@@ -77,6 +79,18 @@ method:
   budget: null
   budget_scale: 0.125
   count: decoder
+  min_channels: null
 task:
   name: reconstruction
   normalize: true
+variant_name: paper
+variant_settings:
+  fourier_scale: pi
+  fusion: paper
+  sr_layout: paper
+  laplacian:
+    reconstruction: uniform_l1
+    super_resolution: uniform_l1
+  laplacian_weight: 0.05
+  sr_normalize: true
+  body_parts: 6

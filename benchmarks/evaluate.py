@@ -99,7 +99,7 @@ def build_model(cfg: DictConfig, data: RunData, build_method=None):
         from methods import build_method as instantiate_method
 
         ctx = build_context(data, cfg)
-        model = instantiate_method(cfg.method, ctx)
+        model = instantiate_method(cfg.method, ctx, (cfg.get("params") or {}).get("min_channels"))
     check_task(model, str(cfg.task.name))
     return model, ctx
 

@@ -99,7 +99,7 @@ def count_methods(cfg: DictConfig, ctx, methods=METHODS) -> list[dict]:
     rows = []
     for name in methods:
         mcfg = method_config(cfg, name)
-        model = build_method(mcfg.method, ctx)
+        model = build_method(mcfg.method, ctx, OmegaConf.select(mcfg, "params.min_channels", default=None))
         dec, tot = int(model.decoder_parameters()), int(model.total_parameters())
         target = getattr(model, "budget_target", None)
         if target is not None and kind == "total":

@@ -7,6 +7,7 @@ defaults:
   - method: sis
   - task: reconstruction
   - profile: quick
+  - variant: paper    # paper | reference (the author's code: conf/variant/reference.yaml)
 
 seed: 2
 # Multi-seed: seeds=[2,3,4] runs each seed into <run dir>/seed<k>/ and reports mean + 95 % CI.
@@ -26,7 +27,7 @@ paths:
   # Run folders (benchmarks/layout.py): <runs>/<profile>/<dataset>-<size>/<task>/<method>/seed<k>/
   runs: runs
   # The report's tables and plots; the quick profile (committed) writes results/ itself.
-  results: results/${profile_name}
+  results: results/${profile_name}${paths.variant_subdir}
   prepared: ${paths.data}/prepared/${dataset.name}-${dataset.size}
   sphere: ${paths.data}/sphere/${dataset.name}-${dataset.size}
   hierarchy: ${paths.data}/hierarchy/${dataset.name}-${dataset.size}
@@ -38,8 +39,8 @@ train:
   lr: 1.0e-3
   lr_decay: 0.98          # StepLR gamma, step 1 epoch
   weight_decay: 5.0e-5    # not on parameters the method lists in no_weight_decay()
-  laplacian: uniform_l1   # uniform_l1 | combinatorial_l2 | off
-  laplacian_weight: 0.05  # γ
+  laplacian: ${variant_settings.laplacian.${task.name}}   # uniform_l1 | combinatorial_l2 | off (variant: per task)
+  laplacian_weight: ${variant_settings.laplacian_weight}  # γ
   device: auto            # auto = cuda if available else cpu
   deterministic: true
   threads: null           # torch.set_num_threads; null = torch default
@@ -54,6 +55,7 @@ params:
   count: decoder          # decoder | total
   budget_scale: 1.0
   budget: null            # absolute decoder (or total) target; null = paper budget × budget_scale
+  min_channels: null      # refuse any method whose hidden layers would be narrower (profile=study: 8)
 
 eval:
   batch_size: 64

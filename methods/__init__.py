@@ -3,12 +3,13 @@
 ``build_method(method_cfg, context)`` = ``hydra.utils.instantiate(method_cfg, context=context,
 _recursive_=False)`` that reports an unknown ``_target_`` or a ``UserError`` raised while building
 (config not matching the dataset, impossible budget) as one ``UserError`` instead of Hydra's
-wrapped exception.
+wrapped exception. ``min_channels`` (the harness passes ``params.min_channels``, e.g. the study
+profile's 8) is checked on the built model's hidden widths (``methods.budget.check_min_channels``).
 """
 from __future__ import annotations
 
 
-def build_method(method_cfg, context):
+def build_method(method_cfg, context, min_channels: int | None = None):
     from hydra.errors import InstantiationException
     from hydra.utils import instantiate
 
@@ -18,7 +19,7 @@ def build_method(method_cfg, context):
     if not target:
         raise UserError("method: config has no _target_ (choose method=<name> from conf/method/)")
     try:
-        return instantiate(method_cfg, context=context, _recursive_=False)
+        model = instantiate(method_cfg, context=context, _recursive_=False)
     except InstantiationException as exc:
         cause = exc.__cause__
         while cause is not None and not isinstance(cause, UserError) and cause.__cause__ is not None:
@@ -29,3 +30,7 @@ def build_method(method_cfg, context):
             first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
             raise UserError(f"method: unknown method target {target!r} ({first})") from None
         raise
+    if min_channels is not None:
+        from methods.budget import check_min_channels
+        check_min_channels(model, int(min_channels))
+    return model

@@ -142,6 +142,33 @@ def sis_layout(part_sizes: Sequence[int], family: str) -> tuple[list[int], list[
     return depths, ratios
 
 
+# The reference code's super-resolution layout (PaiNerf; shared notes reference_code.md §4.1), per part
+# class: (encoder depth, encoder width, decoder depth, decoder width). COMA: head / eyes; DFAUST:
+# head and torso / the other parts.
+REFERENCE_SR_LAYOUT = {
+    "face": ((6, 256, 8, 256), (3, 128, 4, 128)),
+    "body": ((6, 256, 6, 256), (4, 128, 4, 128)),
+}
+
+
+def reference_sr_layout(part_sizes: Sequence[int], family: str, budget_scale: float = 1.0
+                        ) -> tuple[list[int], list[int], list[int], list[int]]:
+    """(enc_depths, enc_widths, dec_depths, dec_widths) per part of the reference code's SIS local,
+    widths × √budget_scale (parameters scale with width², so the layout's count scales by
+    ``budget_scale``). The big class goes to the largest part (face: the head) or the two largest
+    (body: torso and head), by vertex count."""
+    sizes = np.asarray(part_sizes)
+    big, small = REFERENCE_SR_LAYOUT["body" if family == "body" else "face"]
+    n_big = 2 if family == "body" else 1
+    rank = np.argsort(-sizes, kind="stable")
+    cls = [small] * len(sizes)
+    for p in rank[:n_big]:
+        cls[int(p)] = big
+    s = math.sqrt(float(budget_scale))
+    width = lambda w: max(1, int(round(w * s)))
+    return ([c[0] for c in cls], [width(c[1]) for c in cls], [c[2] for c in cls], [width(c[3]) for c in cls])
+
+
 @dataclass
 class Solution:
     method: str
@@ -329,3 +356,26 @@ def solve_sis_local_matched(depths: Sequence[int], widths: Sequence[int], fusion
     _check(f"sis_local (fusion={fusion}, budget-matched)", count(out), target,
            count([1] * len(depths)), count([MAX_WIDTH] * len(depths)))
     return out, int(target)
+
+
+def hidden_widths(model) -> dict[str, list[int]]:
+    """Hidden layer widths of a built method, by the attribute that sets them: ``widths`` /
+    ``enc_widths`` (SIS family, per part), ``width`` (TDeform), ``channels`` without its last entry
+    (LSA-small, FeaStNet: the last is the 3 output coordinates)."""
+    out = {}
+    for key in ("widths", "enc_widths", "width", "channels"):
+        v = getattr(model, key, None)
+        if v is None:
+            continue
+        ws = [int(v)] if isinstance(v, (int, np.integer)) else [int(x) for x in v]
+        out[key] = ws[:-1] if key == "channels" else ws
+    return out
+
+
+def check_min_channels(model, minimum: int) -> None:
+    """``params.min_channels``: refuse a model with a hidden layer narrower than ``minimum``."""
+    for key, ws in hidden_widths(model).items():
+        if ws and min(ws) < minimum:
+            name = getattr(model, "method_name", type(model).__name__)
+            raise UserError(f"params.min_channels={minimum}: {name} has a {min(ws)}-channel layer at this "
+                            f"budget ({key}={ws}); raise params.budget_scale (or params.budget)")

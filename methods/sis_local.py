@@ -37,6 +37,7 @@ from .blocks.fourier import fourier_scale as _scale, sphere_code
 from .blocks.mlp import GroupedMLP
 from .blocks.parts import PartIndex
 from .budget import sis_local_dims, solve_sis_local_matched
+from .budget import reference_sr_layout
 from .sis import check_part_list, group_parts, resolve_sis_widths
 
 FUSIONS = ("paper", "none", "mixer")
@@ -53,7 +54,8 @@ class SISLocal(MeshMethod):
                  width_ratios: Sequence[float] | None = None,
                  enc_depths: Sequence[int] | None = None, enc_widths: Sequence[int] | None = None,
                  budget: int | None = None, budget_scale: float = 1.0, count: str = "decoder",
-                 activation: str = "gelu", n_bases: int = 32, match_budget: bool = False):
+                 activation: str = "gelu", n_bases: int = 32, match_budget: bool = False,
+                 layout: str = "paper"):
         super().__init__(context, name, family)
         if fusion not in FUSIONS:
             raise UserError(f"method.fusion: unknown value {fusion!r} (expected one of {FUSIONS})")
@@ -65,6 +67,16 @@ class SISLocal(MeshMethod):
             context, self.family, self.method_name, depths, widths, width, width_ratios, budget, budget_scale,
             count, 64)   # same solve as sis (incl. params.count=total: sis's decoder share)
         P = context.n_parts
+        if layout == "reference":
+            # the reference code's own encoder/decoder layout, scaled to the budget (variant=reference);
+            # explicit depths/widths/enc_* still win
+            ed, ew, dd, dw = reference_sr_layout(context.part_sizes, self.family, budget_scale)
+            enc_depths, enc_widths = enc_depths or ed, enc_widths or ew
+            if widths is None and width is None:
+                self.depths, self.widths = list(depths or dd), dw
+        elif layout != "paper":
+            raise UserError(f"method.layout: unknown value {layout!r} (expected paper or reference)")
+        self.layout = layout
         self.enc_depths = check_part_list("enc_depths", enc_depths, P, self.method_name) or list(self.depths)
         self.enc_widths = check_part_list("enc_widths", enc_widths, P, self.method_name) or list(self.widths)
         if match_budget and fusion != "paper":

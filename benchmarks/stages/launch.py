@@ -12,13 +12,13 @@ How configuration reaches a stage
 ``params.yaml`` is the composed ``conf/`` (DVC writes it when ``dvc exp run -S …`` is used with
 Hydra composition on; ``dvc repro`` uses the committed one). The launcher recovers from it
 
-* the group choices it can name: ``profile=<profile_name>`` (the matrix item gives dataset,
+* the group choices it can name: ``profile=<profile_name>``, ``variant=<variant_name>`` (the matrix item gives dataset,
   method and task; choosing those groups with ``-S`` has no effect on the matrix), and
 * every other change the user made: the leaves of params.yaml that differ from a fresh
   composition of ``conf/`` with the same profile. Derived values (``${…}`` interpolations in
   ``conf/``) are recomputed by the entry point, not copied.
 
-and calls the stage's entry point with ``<matrix groups> profile=<p> <changed leaves>``, where a
+and calls the stage's entry point with ``<matrix groups> profile=<p> variant=<v> <changed leaves>``, where a
 changed leaf is passed only to the runs whose composed config has that key (so
 ``-S method.fourier_scale=6.283`` reaches the SIS runs and not BCI). Every forwarded key is
 printed. A params.yaml that cannot be explained this way (e.g. a derived key edited by hand) is
@@ -108,12 +108,16 @@ def load_params(path: Path = Path("params.yaml")) -> dict:
 
 
 def group_choices(params: Mapping[str, Any]) -> dict[str, str]:
-    """Group choices recoverable from a composed config: profile (profile_name) and the
+    """Group choices recoverable from a composed config: profile (profile_name), variant
+    (variant_name) and the
     dataset/method/task ``name`` keys, where a config file of that name exists."""
     out = {}
     prof = params.get("profile_name")
     if prof and (CONF / "profile" / f"{prof}.yaml").is_file():
         out["profile"] = str(prof)
+    variant = params.get("variant_name")
+    if variant and (CONF / "variant" / f"{variant}.yaml").is_file():
+        out["variant"] = str(variant)
     for g in MATRIX_GROUPS:
         name = (params.get(g) or {}).get("name") if isinstance(params.get(g), Mapping) else None
         if name and (CONF / g / f"{name}.yaml").is_file():
@@ -261,8 +265,7 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
 
     choices, changed = user_overrides(params)
     groups = [f"{g}={item[g]}" for g in MATRIX_GROUPS if g in item]
-    if "profile" in choices:
-        groups.append(f"profile={choices['profile']}")
+    groups += [f"{g}={choices[g]}" for g in ("profile", "variant") if g in choices]
     ignored = [f"{g}={choices[g]}" for g in MATRIX_GROUPS if g in item and g in choices
                and choices[g] != item[g] and choices[g] != _default_choice(g)]
     if ignored:

@@ -15,5 +15,5 @@ run_length: 10
 test_expression: null    # for split=extrapolation: a motion name, e.g. jumping_jacks
 val: random              # random (paper) | last (reference code)
 val_size: 100
-parts: 6                 # 6 (paper) | 10 (reference code); null: as labelled
+parts: ${variant_settings.body_parts}  # 6 (paper) | 10 (reference code); null: as labelled
 nominal_vertices: 6890

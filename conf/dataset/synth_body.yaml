@@ -10,5 +10,5 @@ run_length: 10
 test_expression: null    # for split=extrapolation: a motion name
 val: random              # random (paper) | last (reference code)
 val_size: 100
-parts: 6                 # 6 (paper) | 10 (reference code: hands and feet separate)
+parts: ${variant_settings.body_parts}  # 6 (paper) | 10 (reference code: hands and feet separate)
 nominal_vertices: 6890   # DFAUST vertex count

@@ -3,7 +3,7 @@ _target_: methods.sis.SIS
 name: sis
 latent: 64
 n_freqs: 10
-fourier_scale: pi        # pi (paper Eq. 3) | 2pi (reference code)
+fourier_scale: ${variant_settings.fourier_scale}  # pi (paper Eq. 3) | 2pi (reference code)
 depths: null             # per-part hidden layers; null = family layout (methods/budget.py)
 widths: null             # per-part widths; null = solved (or from width × width_ratios)
 width: null              # width of the largest part; null = solved for the budget

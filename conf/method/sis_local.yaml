@@ -2,16 +2,17 @@
 # Per-part widths = those solved for sis (shared with sis_wo_fusion); no budget of its own.
 _target_: methods.sis_local.SISLocal
 name: sis_local
-fusion: paper            # paper (Eq. 6) | none (ablation SIS_w/o) | mixer (reference code)
+fusion: ${variant_settings.fusion}  # paper (Eq. 6) | none (ablation SIS_w/o) | mixer (reference code)
 feat: 64
 n_freqs: 10
-fourier_scale: pi        # pi (paper) | 2pi (reference code)
+fourier_scale: ${variant_settings.fourier_scale}  # pi (paper) | 2pi (reference code)
 depths: null
 widths: null
 width: null
 width_ratios: null
 enc_depths: null         # per-part point-encoder layout; null = the decoder's
 enc_widths: null
+layout: ${variant_settings.sr_layout}  # paper (widths solved for sis) | reference (the code's PaiNerf layout × √budget_scale)
 activation: gelu
 n_bases: 32              # mixer only
 match_budget: false      # true (fusion none|mixer): decoder widths solved to the fused decoder's count (budget-matched ablation)

@@ -5,13 +5,14 @@ name: sis_wo_fusion
 fusion: none             # the paper's ablation SIS_w/o: the decoder sees only ẑ
 feat: 64
 n_freqs: 10
-fourier_scale: pi        # pi (paper) | 2pi (reference code)
+fourier_scale: ${variant_settings.fourier_scale}  # pi (paper) | 2pi (reference code)
 depths: null
 widths: null
 width: null
 width_ratios: null
 enc_depths: null         # per-part point-encoder layout; null = the decoder's
 enc_widths: null
+layout: ${variant_settings.sr_layout}  # paper (widths solved for sis) | reference (the code's PaiNerf layout × √budget_scale)
 activation: gelu
 n_bases: 32              # mixer only
 match_budget: false      # true (fusion none|mixer): decoder widths solved to the fused decoder's count (budget-matched ablation)

@@ -8,7 +8,7 @@
 # metrics.json; they are not the paper's numbers.
 profile_name: quick
 paths:
-  results: results   # the committed results/ (other profiles: results/<profile>/)
+  results: results${paths.variant_subdir}   # the committed results/ (other profiles: results/<profile>/)
 dataset:
   size: small
 train:
