@@ -98,8 +98,9 @@ class PairedRun:
 
 
 def _profile(m: Mapping[str, Any]) -> str:
-    p = m.get("profile")
-    return str(p.get("name") if isinstance(p, Mapping) else p or "")
+    from benchmarks.tables import profile_name
+
+    return profile_name(m)      # with the variant: runs of two variants never pair
 
 
 def load_run(path: Path, metrics: Mapping[str, Any] | None = None, labels: Mapping[str, str] | None = None) -> PairedRun:

@@ -167,6 +167,7 @@ def labels(cfg: DictConfig, data: RunData) -> dict[str, Any]:
         "method": method_name(cfg),
         "task": str(cfg.task.name),
         "profile": str(cfg.get("profile_name", "custom")),
+        "variant": str(cfg.get("variant_name", "paper")),
         "sphere_map": str(cfg.get("sphere_map", "auto") or "auto"),
         "data": "procedural" if data.synthetic else "real",
         "seed": int(cfg.seed),

@@ -41,7 +41,7 @@ METHOD_ORDER = {
     "super_resolution": ("sis_local", "sis_wo_fusion", "bci"),
 }
 #: Overrides that only say where / how a run executes, not what it is (not part of its variant).
-_NOT_VARIANT = ("dataset", "method", "task", "profile", "seed", "seeds", "out_dir", "paths", "hydra",
+_NOT_VARIANT = ("dataset", "method", "task", "profile", "variant", "seed", "seeds", "out_dir", "paths", "hydra",
                 "train.device", "train.progress", "train.threads", "train.stop_after_epoch")
 RECONSTRUCTION, SUPER_RESOLUTION = "reconstruction", "super_resolution"
 REQUIRED = {
@@ -141,7 +141,7 @@ def _labels(path: Path, metrics: Mapping[str, Any]) -> dict[str, Any]:
     out = {
         "dataset": metrics.get("dataset") or sub("dataset", "name"),
         "size": metrics.get("size") or sub("dataset", "size"),
-        "profile": tables.profile_name(metrics) or sub("profile_name"),
+        "profile": tables.profile_name(metrics, variant=False) or sub("profile_name"),
         "task": metrics.get("task") or sub("task", "name"),
         "method": metrics.get("method") or sub("method", "name"),
     }

@@ -56,12 +56,17 @@ def _num(value: Any) -> float:
     return out
 
 
-def profile_name(metrics: Mapping[str, Any]) -> str:
-    """The profile a run used (``metrics['profile']`` is a name or a config node with ``name``)."""
+def profile_name(metrics: Mapping[str, Any], variant: bool = True) -> str:
+    """The profile a run used (``metrics['profile']`` is a name or a config node with ``name``),
+    with its variant (conf/variant/, ``metrics['variant']``) where recorded: ``study (paper variant)``
+    — the label every table and plot carries. ``variant=False``: the profile's name alone."""
     prof = metrics.get("profile")
     if isinstance(prof, Mapping):
         prof = prof.get("name")
-    return str(prof) if prof not in (None, "") else ""
+    if prof in (None, ""):
+        return ""
+    var = metrics.get("variant")
+    return f"{prof} ({var} variant)" if variant and var not in (None, "") else str(prof)
 
 
 def device_name(metrics: Mapping[str, Any], timing: Mapping[str, Any] | None = None) -> str:
