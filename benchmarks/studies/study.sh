@@ -32,4 +32,4 @@ for V in $VARIANTS; do
   $DVC exp run -S profile=study -S variant=$V --single-item report
   echo "study.sh: variant=$V done in $(( $(date +%s) - START )) s"
 done
-git checkout -- params.yaml dvc.lock
+git checkout HEAD -- params.yaml dvc.lock   # HEAD: .dvc/config autostage stages them
