@@ -79,7 +79,6 @@ method:
   budget: null
   budget_scale: 0.125
   count: decoder
-  min_channels: null
 task:
   name: reconstruction
   normalize: true

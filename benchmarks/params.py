@@ -34,18 +34,19 @@ CONF = Path(__file__).resolve().parents[1] / "conf"
 
 
 def _template(cfg: DictConfig):
-    """(V, F, labels) of the dataset's template: prepared data, else the procedural generator."""
+    """(V, F, labels, part names) of the dataset's template: prepared data, else the procedural generator."""
     prep = Path(str(cfg.paths.prepared))
     if (prep / "manifest.json").is_file():
         from data_pipelines.prepared import load_prepared
         ds = load_prepared(prep)
-        return np.asarray(ds.template_V), np.asarray(ds.F), getattr(ds, "labels", None)
+        return (np.asarray(ds.template_V), np.asarray(ds.F), getattr(ds, "labels", None),
+                (getattr(ds, "manifest", {}) or {}).get("part_names"))
     if str(cfg.dataset.get("source", "")) == "synthetic":
         from data_pipelines.synthetic import generate
         parts = cfg.dataset.get("parts")
         ds = generate(str(cfg.dataset.name), str(cfg.dataset.size), int(cfg.dataset.get("seed", 0)),
                       **({"parts": int(parts)} if parts else {}))
-        return ds.template_V, ds.F, ds.labels
+        return ds.template_V, ds.F, ds.labels, ds.part_names
     raise UserError(f"{prep}: prepared dataset not found (cfg.paths.prepared); build it with "
                     f"`python -m data_pipelines.prepare dataset={cfg.dataset.name} "
                     f"dataset.size={cfg.dataset.size}`")
@@ -78,8 +79,10 @@ def build_context(cfg: DictConfig):
         if family:
             ctx.family = str(family)
         return ctx
-    V, F, labels = _template(cfg)
-    return counting_context(V, F, labels, str(cfg.dataset.name), family)
+    V, F, labels, names = _template(cfg)
+    ctx = counting_context(V, F, labels, str(cfg.dataset.name), family)
+    ctx.part_names = list(names) if names and len(names) == ctx.n_parts else None
+    return ctx
 
 
 def method_config(cfg: DictConfig, method: str) -> DictConfig:

@@ -172,8 +172,10 @@ def build_context(data: RunData, cfg: DictConfig):
     from methods.context import TemplateContext
 
     h = data.hierarchy
-    return TemplateContext.from_arrays(
+    ctx = TemplateContext.from_arrays(
         data.template_V, data.F, data.part, data.sphere,
         level_sizes=h.vertices, down=h.down, up=h.up, neighbours=h.neighbours,
         mean=data.mean, std=data.std, level_faces=h.faces, name=data.name,
     )
+    ctx.part_names = list(data.manifest.get("part_names") or []) or None
+    return ctx

@@ -58,8 +58,12 @@ def select_parts(labels, names: list[str], parts) -> tuple[np.ndarray | None, li
     """Apply ``dataset.parts``: keep the labels when they already have that many parts, or merge
     hands into arms and feet into legs (10 → 6 body parts). Labels are renumbered 0..P-1 in the
     order of their old values."""
-    if labels is None or parts is None:
+    if parts is None:
         return labels, names
+    if labels is None:
+        # unlabelled templates (COMA, npy): the parts are the connected components, not a choice
+        raise UserError(f"dataset.parts={parts}: this dataset's template has no part labels (its parts are "
+                        "its connected components); use dataset.parts=null")
     parts = int(parts)
     used = [int(u) for u in np.unique(labels)]
     if len(used) != parts:

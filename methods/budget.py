@@ -144,29 +144,37 @@ def sis_layout(part_sizes: Sequence[int], family: str) -> tuple[list[int], list[
 
 # The reference code's super-resolution layout (PaiNerf; shared notes reference_code.md §4.1), per part
 # class: (encoder depth, encoder width, decoder depth, decoder width). COMA: head / eyes; DFAUST:
-# head and torso / the other parts.
+# head and torso / the other parts. At full width it is 3.7× (COMA) the paper's SIS local decoder.
 REFERENCE_SR_LAYOUT = {
     "face": ((6, 256, 8, 256), (3, 128, 4, 128)),
     "body": ((6, 256, 6, 256), (4, 128, 4, 128)),
 }
 
 
-def reference_sr_layout(part_sizes: Sequence[int], family: str, budget_scale: float = 1.0
+def reference_sr_layout(part_sizes: Sequence[int], family: str, target: int, fusion: str = "mixer",
+                        feat: int = 64, part_names: Sequence[str] | None = None
                         ) -> tuple[list[int], list[int], list[int], list[int]]:
     """(enc_depths, enc_widths, dec_depths, dec_widths) per part of the reference code's SIS local,
-    widths × √budget_scale (parameters scale with width², so the layout's count scales by
-    ``budget_scale``). The big class goes to the largest part (face: the head) or the two largest
-    (body: torso and head), by vertex count."""
+    its depths and width proportions kept and every width scaled by one factor so that the decoder
+    count (``sis_local_params``, with ``fusion``) is closest to ``target`` — the budget of the
+    paper's SIS local at the same profile, so the two protocols compare at one model size. The big
+    class goes to the parts the code gives it by name (``part_names``: head; body: head and torso),
+    else to the largest part (face) or the two largest (body)."""
     sizes = np.asarray(part_sizes)
-    big, small = REFERENCE_SR_LAYOUT["body" if family == "body" else "face"]
-    n_big = 2 if family == "body" else 1
-    rank = np.argsort(-sizes, kind="stable")
-    cls = [small] * len(sizes)
-    for p in rank[:n_big]:
-        cls[int(p)] = big
-    s = math.sqrt(float(budget_scale))
-    width = lambda w: max(1, int(round(w * s)))
-    return ([c[0] for c in cls], [width(c[1]) for c in cls], [c[2] for c in cls], [width(c[3]) for c in cls])
+    body = family == "body"
+    big, small = REFERENCE_SR_LAYOUT["body" if body else "face"]
+    names = [str(n).lower() for n in part_names] if part_names and len(part_names) == len(sizes) else []
+    wanted = ("head", "torso") if body else ("head",)
+    bigs = [i for i, n in enumerate(names) if n in wanted]
+    if len(bigs) != len(wanted):
+        bigs = [int(p) for p in np.argsort(-sizes, kind="stable")[:len(wanted)]]
+    cls = [big if p in bigs else small for p in range(len(sizes))]
+    ed, dd = [c[0] for c in cls], [c[2] for c in cls]
+    scaled = lambda ws, x: [max(1, int(round(w * x / big[3]))) for w in ws]  # noqa: E731
+    ew, dw = [c[1] for c in cls], [c[3] for c in cls]
+    count = lambda x: sis_local_params(dd, scaled(dw, x), ed, scaled(ew, x), fusion, feat)[0]  # noqa: E731
+    x = _best_int(count, int(target))
+    return ed, scaled(ew, x), dd, scaled(dw, x)
 
 
 @dataclass

@@ -78,6 +78,7 @@ class TemplateContext:
         self.mean = mean                    # (V,3) float32
         self.std = std                      # (V,3) float32
         self.counting_only = False          # True: placeholder sphere/neighbourhoods (counts only)
+        self.part_names = None              # per part id, where the data names them (manifest part_names)
         self._post_init()
 
     def __repr__(self) -> str:
@@ -207,9 +208,11 @@ class TemplateContext:
         manifest = getattr(ds, "manifest", {}) or {}
         nm = name or manifest.get("name") or manifest.get("dataset") or Path(prepared).name
         fam = dataset_family(str(nm) + " " + str(manifest.get("source", "")))
-        return cls.from_arrays(ds.template_V, ds.F, sph["part"], sph["sphere"],
-                               level_sizes=h.vertices, down=h.down, up=h.up, neighbours=h.neighbours,
-                               mean=ds.mean, std=ds.std, level_faces=h.faces, name=str(nm), family=fam)
+        ctx = cls.from_arrays(ds.template_V, ds.F, sph["part"], sph["sphere"],
+                              level_sizes=h.vertices, down=h.down, up=h.up, neighbours=h.neighbours,
+                              mean=ds.mean, std=ds.std, level_faces=h.faces, name=str(nm), family=fam)
+        ctx.part_names = list(manifest.get("part_names") or []) or None
+        return ctx
 
     @classmethod
     def from_config(cls, cfg) -> "TemplateContext":

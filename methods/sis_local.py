@@ -37,7 +37,7 @@ from .blocks.fourier import fourier_scale as _scale, sphere_code
 from .blocks.mlp import GroupedMLP
 from .blocks.parts import PartIndex
 from .budget import sis_local_dims, solve_sis_local_matched
-from .budget import reference_sr_layout
+from .budget import reference_sr_layout, sis_local_params
 from .sis import check_part_list, group_parts, resolve_sis_widths
 
 FUSIONS = ("paper", "none", "mixer")
@@ -68,9 +68,12 @@ class SISLocal(MeshMethod):
             count, 64)   # same solve as sis (incl. params.count=total: sis's decoder share)
         P = context.n_parts
         if layout == "reference":
-            # the reference code's own encoder/decoder layout, scaled to the budget (variant=reference);
-            # explicit depths/widths/enc_* still win
-            ed, ew, dd, dw = reference_sr_layout(context.part_sizes, self.family, budget_scale)
+            # the reference code's own encoder/decoder layout (variant=reference), scaled to the paper
+            # SIS local's decoder count at this budget; explicit depths/widths/enc_* still win
+            target = sis_local_params(self.depths, self.widths, self.depths, self.widths, "paper", feat)[0]
+            # solved for the code's mixer, so that sis_wo_fusion shares sis_local's widths as in the paper variant
+            ed, ew, dd, dw = reference_sr_layout(context.part_sizes, self.family, target, "mixer", feat,
+                                                 getattr(context, "part_names", None))
             enc_depths, enc_widths = enc_depths or ed, enc_widths or ew
             if widths is None and width is None:
                 self.depths, self.widths = list(depths or dd), dw

@@ -143,6 +143,14 @@ def _leaves(node, prefix: str = "") -> Iterable[tuple[str, Any, bool]]:
             yield path, _plain(node[key]), False
 
 
+def _raw(cfg, dotted: str) -> str:
+    """The unresolved value of a leaf (its ``${…}`` text for an interpolation)."""
+    node = cfg
+    for part in dotted.split("."):
+        node = node._get_node(part)
+    return str(node._value())
+
+
 def _plain(value):
     from omegaconf import DictConfig, ListConfig, OmegaConf
 
@@ -231,15 +239,27 @@ def user_overrides(params: Mapping[str, Any]) -> tuple[dict[str, str], dict[str,
     added = {k: v for k, v in flat_params.items()
              if k not in base_keys and not any(k.startswith(b + ".") for b in base_keys)}
     changed.update(added)
-    # Check: base + changes, resolved, must be params.yaml exactly.
-    if changed:
-        check = compose([f"{g}={c}" for g, c in choices.items()] +
-                        [f"{'++' if k in added else ''}{k}={format_value(v)}" for k, v in changed.items()])
-    else:
-        check = base.copy()
-    OmegaConf.resolve(check)
-    got = _flat(OmegaConf.to_container(check))
-    bad = sorted(k for k in set(got) | set(flat_params) if got.get(k, _ABSENT) != flat_params.get(k, _ABSENT))
+    # leaves the variant sets (``${variant_settings.…}``): user-settable keys, unlike derived ones (paths)
+    settable = {k for k, _, interp in _leaves(base) if interp and "variant_settings." in _raw(base, k)}
+
+    def mismatches():
+        # Check: base + changes, resolved, must be params.yaml exactly.
+        if changed:
+            check = compose([f"{g}={c}" for g, c in choices.items()] +
+                            [f"{'++' if k in added else ''}{k}={format_value(v)}" for k, v in changed.items()])
+        else:
+            check = base.copy()
+        OmegaConf.resolve(check)
+        got = _flat(OmegaConf.to_container(check))
+        return got, sorted(k for k in set(got) | set(flat_params) if got.get(k, _ABSENT) != flat_params.get(k, _ABSENT))
+
+    got, bad = mismatches()
+    # a leaf the variant sets (e.g. method.fourier_scale) that the user changed
+    # (`-S method.fourier_scale=2pi`): an override of its own
+    own = {k: flat_params[k] for k in bad if k in settable and k in flat_params}
+    if own:
+        changed.update(own)
+        got, bad = mismatches()
     if bad:
         raise UserError("params.yaml is not a composition of conf/ (derived keys differ: "
                         + ", ".join(f"{k}={flat_params.get(k, '<absent>')!r} (conf/ gives {got.get(k, '<absent>')!r})"

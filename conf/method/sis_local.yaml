@@ -12,7 +12,7 @@ width: null
 width_ratios: null
 enc_depths: null         # per-part point-encoder layout; null = the decoder's
 enc_widths: null
-layout: ${variant_settings.sr_layout}  # paper (widths solved for sis) | reference (the code's PaiNerf layout × √budget_scale)
+layout: ${variant_settings.sr_layout}  # paper (widths solved for sis) | reference (the code's PaiNerf layout at the same decoder count)
 activation: gelu
 n_bases: 32              # mixer only
 match_budget: false      # true (fusion none|mixer): decoder widths solved to the fused decoder's count (budget-matched ablation)

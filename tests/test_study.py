@@ -1,0 +1,124 @@
+"""Issue 11: ``profile=study`` (every method ≥ 8 channels, 3 seeds) and the ``variant`` group
+(``paper`` = what ran before; ``reference`` = every setting of the author's code at once)."""
+from __future__ import annotations
+
+import pytest
+
+from bench_helpers import compose_cfg
+from benchmarks import params as P
+from benchmarks.stages import launch
+from benchmarks.tables import profile_name
+from data_pipelines.errors import UserError
+from methods import build_method
+from methods.budget import hidden_widths, reference_sr_layout, sis_local_params
+from test_coma_e2e import write_coma_tree
+
+METHODS = ("sis", "sis_local", "sis_wo_fusion", "lsa_small", "feastnet", "tdeform")
+
+
+def test_study_profile_keys():
+    cfg = compose_cfg(["profile=study"])
+    assert cfg.profile_name == "study" and list(cfg.seeds) == [2, 3, 4]
+    assert cfg.params.min_channels == 8 and cfg.dataset.size == "small" and cfg.train.precision == "fp32"
+    # the paper's total lr decay (0.98^200) over the study's epochs
+    assert abs(cfg.train.lr_decay ** cfg.train.epochs - 0.98 ** 200) < 0.002
+    assert str(cfg.paths.results) == "results/study/paper"
+    assert str(compose_cfg(["profile=study", "variant=reference"]).paths.results) == "results/study/reference"
+
+
+@pytest.mark.parametrize("dataset", ["synth_face", "synth_body"])
+@pytest.mark.parametrize("variant", ["paper", "reference"])
+def test_study_budget_gives_every_method_8_channels(dataset, variant, tmp_path):
+    cfg = compose_cfg([f"dataset={dataset}", "profile=study", f"variant={variant}", f"paths.data={tmp_path}"])
+    ctx = P.build_context(cfg)             # count-only context from the generator's template
+    rows = P.count_methods(cfg, ctx, METHODS)
+    for r in rows:
+        if r["target"] is not None:
+            assert r["within_tolerance"], r
+    for name in METHODS:
+        model = build_method(P.method_config(cfg, name).method, ctx)
+        assert min(min(ws) for ws in hidden_widths(model).values()) >= 8, (name, hidden_widths(model))
+
+
+def test_min_channels_refuses_a_narrow_layer_naming_the_key(tmp_path):
+    cfg = compose_cfg(["dataset=synth_face", "profile=study", "params.budget_scale=0.125", f"paths.data={tmp_path}"])
+    ctx = P.build_context(cfg)
+    with pytest.raises(UserError, match=r"params\.min_channels=8: lsa_small has a 2-channel layer"):
+        P.count_methods(cfg, ctx, ["lsa_small"])
+    # without the key (quick profile) the same budget builds
+    assert P.count_methods(compose_cfg(["dataset=synth_face", "profile=quick", f"paths.data={tmp_path}"]),
+                           ctx, ["lsa_small"])
+
+
+def test_paper_variant_is_the_previous_default():
+    for task in ("reconstruction", "super_resolution"):
+        cfg = compose_cfg([f"task={task}", "method=sis_local" if task == "super_resolution" else "method=sis"])
+        assert cfg.variant_name == "paper" and cfg.method.fourier_scale == "pi"
+        assert cfg.train.laplacian == "uniform_l1" and cfg.train.laplacian_weight == 0.05
+        assert cfg.task.normalize is True
+    assert compose_cfg(["method=sis_local"]).method.fusion == "paper"
+    assert compose_cfg(["method=sis_local"]).method.layout == "paper"
+    assert compose_cfg(["dataset=synth_body"]).dataset.parts == 6
+    assert str(compose_cfg().paths.results) == "results" and str(compose_cfg().paths.data) == "data"
+
+
+def test_reference_variant_sets_every_code_difference():
+    ref = ["variant=reference"]
+    sr = compose_cfg(ref + ["task=super_resolution", "method=sis_local", "dataset=synth_body"])
+    assert (sr.method.fusion, sr.method.fourier_scale, sr.method.layout) == ("mixer", "2pi", "reference")
+    assert sr.task.normalize is False and sr.train.laplacian == "combinatorial_l2"
+    assert sr.train.laplacian_weight == 0.05 and sr.dataset.parts == 10
+    wo = compose_cfg(ref + ["task=super_resolution", "method=sis_wo_fusion"])
+    assert wo.method.fusion == "none" and wo.method.fourier_scale == "2pi"   # the ablation stays an ablation
+    rec = compose_cfg(ref + ["method=sis"])
+    assert rec.train.laplacian == "off" and rec.task.normalize is True and rec.method.fourier_scale == "2pi"
+    # its own data (10-part body), runs and results: nothing of the paper variant is overwritten
+    assert (str(rec.paths.data), str(rec.paths.runs), str(rec.paths.results)) == (
+        "data/reference", "runs/reference", "results/reference")
+    assert compose_cfg(ref + ["dataset=synth_face"]).dataset.parts is None
+    # a command-line key still wins over the variant
+    assert compose_cfg(ref + ["task=super_resolution", "method=sis_local", "method.fusion=paper"]).method.fusion == "paper"
+
+
+def test_reference_sr_layout_is_the_code_layout_at_the_paper_budget():
+    sizes, names = [84, 440, 85, 85, 145, 145, 67, 67, 66, 66], ["head", "torso", "left_arm", "right_arm", "left_leg",
+                                                                 "right_leg", "left_hand", "right_hand", "left_foot", "right_foot"]
+    target = 400_000
+    ed, ew, dd, dw = reference_sr_layout(sizes, "body", target, "mixer", 64, names)
+    assert ed == dd == [6, 6] + [4] * 8                       # head and torso by name, not the legs by size
+    assert ew == dw and ew[0] == ew[1] and all(abs(w - ew[0] / 2) <= 1 for w in ew[2:])
+    assert abs(sis_local_params(dd, dw, ed, ew, "mixer")[0] - target) <= 0.01 * target
+    ed, ew, dd, dw = reference_sr_layout(sizes, "body", target)          # no names: the two largest parts
+    assert [i for i, d in enumerate(dd) if d == 6] == [1, 4]
+    ed, ew, dd, dw = reference_sr_layout([1000, 150, 150], "face", 200_000, "mixer")
+    assert (ed, dd) == ([6, 3, 3], [8, 4, 4])
+
+
+def test_face_refuses_ten_parts_naming_the_key(tmp_path):
+    from data_pipelines.prepare import prepare
+
+    with pytest.raises(UserError, match=r"dataset\.parts"):
+        prepare(compose_cfg(["dataset=synth_face", "profile=test", "dataset.parts=10", f"paths.data={tmp_path}"]))
+    write_coma_tree(tmp_path / "coma", frames=2)
+    with pytest.raises(UserError, match=r"dataset\.parts=10: this dataset's template has no part labels"):
+        prepare(compose_cfg(["dataset=coma", f"dataset.root={tmp_path / 'coma'}", "profile=test",
+                             "dataset.parts=10", f"paths.data={tmp_path / 'data'}"]))
+
+
+def test_launcher_carries_the_variant(tmp_path):
+    params = launch.composed_params(["profile=study", "variant=reference"])
+    choices, changed = launch.user_overrides(params)
+    assert choices["variant"] == "reference" and choices["profile"] == "study" and changed == {}
+    cmd, cfg = launch.build_command("train", {"dataset": "synth_body", "method": "sis_local",
+                                              "task": "super_resolution"}, params)
+    assert "variant=reference" in cmd and cfg.method.fusion == "mixer" and cfg.dataset.parts == 10
+    assert cmd[-1].startswith("hydra.run.dir=runs/reference/study/synth_body-small/super_resolution/sis_local")
+    # a key the variant sets, changed with -S, is forwarded as an override of its own
+    params = launch.composed_params(["profile=test", "method=sis", "method.fourier_scale=2pi"])
+    assert launch.user_overrides(params)[1] == {"method.fourier_scale": "2pi"}
+
+
+def test_tables_label_the_variant():
+    assert profile_name({"profile": "study", "variant": "reference"}) == "study (reference variant)"
+    assert profile_name({"profile": "study", "variant": "reference"}, variant=False) == "study"
+    assert profile_name({"profile": "quick"}) == "quick"        # runs from before variants existed
