@@ -93,6 +93,9 @@ stages:
         - params.yaml:
       outs:
         - ${paths.runs}/${profile_name}/${item}-${dataset.size}/params
+        # the same file, in git: `benchmarks.report --runs ${paths.results}/runs` reads it
+        - ${paths.results}/runs/${item}-${dataset.size}/params/params.json:
+            cache: false
 
   # Task 1, reconstruction (paper Table I): only this task's valid dataset × method pairs.
   train_reconstruction:

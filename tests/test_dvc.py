@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import pandas as pd
 import pytest
 import yaml
 
@@ -324,7 +325,7 @@ def fake_pipeline(tmp_path_factory):
 
 @pytest.mark.slow
 def test_fake_pipeline_runs_end_to_end(fake_pipeline):
-    root, _, first = fake_pipeline
+    root, env, first = fake_pipeline
     assert "Running stage 'report'" in first.stdout
     for rel in ("results/tables/table1.csv", "results/tables/super_resolution.md", "results/plots/spherical.png",
                 "results/README.md", "results/tables/params.md", "results/runs/reconstruction/synth_face/sis/metrics.json",
@@ -332,6 +333,15 @@ def test_fake_pipeline_runs_end_to_end(fake_pipeline):
         assert (root / rel).is_file(), rel
     metrics = json.loads((root / "results/runs/reconstruction/synth_face/sis/metrics.json").read_text())
     assert metrics["profile"] == "quick"
+    # the report regenerates from what results/ holds in git (published metrics + params), not the DVC cache
+    assert len(list((root / "results/runs").glob("synth_face-*/params/params.json"))) == 1
+    out = root / "regenerated"
+    subprocess.run([sys.executable, "-m", "benchmarks.report", "--runs", "results/runs", "--out", str(out),
+                    "--data", "data"], cwd=root, env=env, check=True, capture_output=True, text=True)
+    for table in ("table1", "params", "super_resolution"):
+        a, b = (pd.read_csv(d / f"tables/{table}.csv") for d in (out, root / "results"))
+        pd.testing.assert_frame_equal(a.drop(columns=["run_dir"], errors="ignore"),
+                                      b.drop(columns=["run_dir"], errors="ignore"))     # only where the runs lie differs
 
 
 @pytest.mark.slow

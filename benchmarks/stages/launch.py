@@ -399,6 +399,28 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
     if absent:
         raise UserError(f"{src}: missing field(s) {', '.join(absent)}")
     dst = results_dir(cfg) / "runs" / item["task"] / item["dataset"] / item["method"] / "metrics.json"
+    # a multi-seed run: each seed's metrics.json and timing.json too (the paired comparisons nest
+    # their bootstrap over seeds), so the report regenerates from results/ alone
+    for s in metrics.get("seeds") or ():
+        for name in ("metrics.json", "timing.json"):
+            f = src.parent / f"seed{int(s)}" / name
+            if f.is_file():
+                with atomic_path(dst.parent / f"seed{int(s)}" / name) as tmp:
+                    tmp.write_bytes(f.read_bytes())
+    with atomic_path(dst) as tmp:
+        tmp.write_bytes(src.read_bytes())
+    return dst
+
+
+def publish_params(item: Mapping[str, str], cfg) -> Path:
+    """Copy count_params' params.json to <paths.results>/runs/<dataset>-<size>/params/ (git), where
+    ``benchmarks.report --runs <paths.results>/runs`` looks for it."""
+    from data_pipelines.mesh_io import atomic_path
+
+    src = params_dir(item, cfg) / "params.json"
+    if not src.is_file() or not isinstance(json.loads(src.read_text()), list):
+        raise UserError(f"{src}: benchmarks.params did not write a JSON list")
+    dst = results_dir(cfg) / "runs" / f"{item['dataset']}-{cfg.dataset.size}" / "params" / "params.json"
     with atomic_path(dst) as tmp:
         tmp.write_bytes(src.read_bytes())
     return dst
@@ -554,9 +576,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"published {publish_metrics(item, cfg)}")
         print(f"published {publish_curves(item, cfg)}")
     if args.stage == "count_params":
-        path = params_dir(item, cfg) / "params.json"
-        if not path.is_file() or not isinstance(json.loads(path.read_text()), list):
-            raise UserError(f"{path}: benchmarks.params did not write a JSON list")
+        print(f"published {publish_params(item, cfg)}")
     return 0
 
 
