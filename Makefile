@@ -29,13 +29,15 @@ clean:
 # DVC pipeline (dvc.yaml), through benchmarks/stages/dvc: the venv's dvc with its bin/ first on
 # PATH (DVC starts queue workers as `dvc` from PATH), whether or not the venv is activated.
 DVC := sh benchmarks/stages/dvc
-.PHONY: params pipeline report queue exp-show
+.PHONY: params pipeline report queue exp-show study
 params: $(STAMP)  ## regenerate params.yaml from conf/ (commit it with any change to conf/ defaults)
 	$(BIN)/python -m benchmarks.stages.launch params
 pipeline: $(STAMP)  ## dvc repro: data → train matrix → results/ (quick profile by default)
 	$(DVC) repro
 report: $(STAMP)  ## results/ from the quick profile's runs (runs/quick/, every run found there; no training)
 	$(BIN)/python -m benchmarks.report --runs runs/quick --out results --data data
+study: $(STAMP)  ## the converged study: profile=study, variant=paper (all methods) + reference (SIS family, BCI) → results/study/
+	sh benchmarks/studies/study.sh all
 queue: $(STAMP)  ## run the queued experiments (dvc queue start; waits until a worker runs)
 	$(DVC) queue start
 # `dvc exp show` lists every composed param (over a thousand columns): this prints one line per
