@@ -122,3 +122,36 @@ def test_tables_label_the_variant():
     assert profile_name({"profile": "study", "variant": "reference"}) == "study (reference variant)"
     assert profile_name({"profile": "study", "variant": "reference"}, variant=False) == "study"
     assert profile_name({"profile": "quick"}) == "quick"        # runs from before variants existed
+
+
+def test_study_summary_side_by_side(tmp_path):
+    """benchmarks.studies.summary: Table I ranks beside the paper's, fusion paper / mixer / none side
+    by side with the paired verdicts, claims per variant, convergence counts (BCI not a trained run)."""
+    import pandas as pd
+
+    from benchmarks.studies.summary import write_summary
+
+    def put(variant, name, rows):
+        path = tmp_path / variant / name
+        path.parent.mkdir(parents=True, exist_ok=True)
+        pd.DataFrame(rows).to_csv(path, index=False)
+
+    put("paper", "tables/table1.csv", [
+        {"dataset": "synth_face", "method": m, "l2_mm": l2, "l2_mm_ci95_seeds": 0.1, "paper_l2_mm": p, "converged": c}
+        for m, l2, p, c in (("sis", 1.0, 0.179, True), ("lsa_small", 2.0, 0.172, True), ("tdeform", 3.0, 0.946, False))])
+    for v, fused in (("paper", "sis_local"), ("reference", "sis_local")):
+        put(v, "tables/super_resolution.csv", [
+            {"dataset": "synth_face", "method": m, "points": 100, "l2_mm": x, "l2_mm_ci95_seeds": 0.01, "converged": m != "bci" or None}
+            for m, x in ((fused, 0.5 if v == "paper" else 0.6), ("sis_wo_fusion", 0.55), ("bci", 2.0))])
+        put(v, "tables/comparisons.csv", [{"dataset": "synth_face", "task": "super_resolution", "a": "sis_local",
+                                           "b": "sis_wo_fusion", "points": 100, "verdict": "A better", "mean_diff": -0.05,
+                                           "ci_low": -0.07, "ci_high": -0.03}])
+        put(v, "claims.csv", [{"claim": "C7", "statement": "fusion beats SIS w/o", "verdict": f"{v}-verdict"}])
+    md = write_summary(tmp_path).read_text()
+    assert "our ranking differs from the paper's on COMA" in md            # 1 sis, 2 lsa vs the paper's lsa, sis
+    assert "| paper (Eq. 6) L2 mm | mixer (code) L2 mm | none (SIS w/o) L2 mm | none (code layout) L2 mm | BCI L2 mm" in md
+    assert "| synth_face | 100 | 0.5 ± 0.01 | 0.6 ± 0.01 | 0.55 ± 0.01 | 0.55 ± 0.01 | 2 ± 0.01 | A better" in md
+    assert "| C7 | fusion beats SIS w/o | paper-verdict | reference-verdict |" in md
+    assert "paper variant: 4 of 5 trained runs converged" in md and "still improving — tdeform/synth_face" in md
+    with pytest.raises(UserError, match="no variant has tables"):
+        write_summary(tmp_path / "empty")

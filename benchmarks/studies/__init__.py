@@ -1,0 +1,1 @@
+"""Studies beyond the pipeline: the converged study's summary (summary.py) and its scripts."""
