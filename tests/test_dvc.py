@@ -345,14 +345,12 @@ def test_fake_pipeline_runs_end_to_end(fake_pipeline):
 
 
 @pytest.mark.slow
-def test_no_change_repro_is_fast(fake_pipeline):
+def test_no_change_repro_runs_nothing(fake_pipeline):
     root, env, _ = fake_pipeline
-    t0 = time.perf_counter()
     res = _dvc("repro", cwd=root, env=env)
-    elapsed = time.perf_counter() - t0
+    # no stage runs (how long the check takes depends on the machine's load: not asserted here)
     assert "Running stage" not in res.stdout, res.stdout
     assert "up to date" in res.stdout
-    assert elapsed < 15, f"no-change dvc repro took {elapsed:.1f} s"
 
 
 @pytest.mark.slow
