@@ -2,18 +2,24 @@
 # A converged study on 2 CPU cores (issue 11): every method of one dataset (4 reconstruction + 2
 # trained super-resolution methods + BCI) × 3 seeds in ≤ 2 h; `sh benchmarks/studies/study.sh`.
 #
-# Sizing (measured on 2 idle AMD EPYC cores, AVX2 only, fp32; synth_face small: 804 train meshes,
-# batch 16 → 51 steps per epoch; seconds per epoch at budget_scale 0.375):
-#   sis 8.5, lsa_small 7.3, feastnet 14, tdeform 12.8, sis_local 20, sis_wo_fusion 12
-#   → 75 s for one epoch of all six, × 3 seeds = 225 s per epoch of the study.
-#   20 epochs → 75 min of training, + ~15 min of evaluation (4 SR draws × 3 point counts × 100
-#   test meshes, dense error on 64), data stages and process start-up → ~90 min per dataset,
-#   leaving a quarter of the 2 h for a loaded machine. synth_body costs about the same.
+# Sizing (per-epoch costs measured on 2 AMD EPYC cores, AVX2 only, fp32; synth_face small: 804 train
+# meshes, batch 16 → 51 steps per epoch; seconds per epoch at budget_scale 0.375):
+#   quiet cores (one epoch each):   sis 8.5, lsa_small 7.3, feastnet 14, tdeform 12.8, sis_local 18.5
+#   the study's own run (medians of 60 epochs each, cores shared with a niced test run for 67 of its
+#   107 min): sis 13.2, lsa_small 10.3, feastnet 17.6, tdeform 16.6, sis_local 20.9, sis_wo_fusion 16.6
+#   → 75 s (quiet) to 95 s (shared) for one epoch of all six, × 3 seeds = 225-285 s per study epoch;
+#   20 epochs → 75-95 min of training, + ~5 min of evaluation (18 runs: 3-34 s each) and ~2 min of
+#   data stages, report and process start-up. Measured: 6,415 s (107 min) for synth_face, shared.
+#   synth_body is about the same size (1,250 vertices, 798 train meshes).
+# Convergence at 20 epochs (results/study/paper, the 2 %-over-the-last-20 % rule): the super-
+#   resolution runs and FeaStNet converge in every seed; SIS (2.2-2.5 % in the last 4 epochs), LSA-small
+#   (1.9-2.8 %) and TDeform (1.1-2.8 %) do not in every seed. 2 h on quiet cores allows at most ~29
+#   epochs ((7,200 s − 7 min) / 225 s); whether that suffices is not measured yet.
 # Budget: 0.375 × the paper's Table I counts (face 141.8K, body 205.1K decoder parameters) is the
 #   smallest quarter-step scale at which no hidden layer of any method is narrower than 8 channels
 #   (face LSA-small channels [70, 17, 17, 9]; at 0.25 it has a 5-channel layer): params.min_channels
 #   refuses a narrower one.
-# Convergence: the paper's schedule (lr ×0.98 a epoch for 200 epochs, 0.0176 in all) compressed into
+# Schedule: the paper's schedule (lr ×0.98 a epoch for 200 epochs, 0.0176 in all) compressed into
 #   20 epochs: ×0.817 a epoch, the same total decay; the last 20 % of the epochs run at ≤ 4 % of the
 #   initial rate. Every method gets the same epochs, batch and schedule.
 # Precision: fp32. bf16 is not native on the AVX2 EPYCs (37-57× slower there, results/perf.md), and
