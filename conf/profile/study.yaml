@@ -14,7 +14,8 @@
 # Convergence at 20 epochs (results/study/paper, the 2 %-over-the-last-20 % rule): the super-
 #   resolution runs and FeaStNet converge in every seed; SIS (2.2-2.5 % in the last 4 epochs), LSA-small
 #   (1.9-2.8 %) and TDeform (1.1-2.8 %) do not in every seed. 2 h on quiet cores allows at most ~29
-#   epochs ((7,200 s − 7 min) / 225 s); whether that suffices is not measured yet.
+#   epochs ((7,200 s − 7 min) / 225 s), and 28 do not suffice for SIS: a 28-epoch run (same total
+#   decay) was at 1.90 mm val L2 at epoch 24 (20-epoch run: 2.42), still improving 0.7 % an epoch.
 # Budget: 0.375 × the paper's Table I counts (face 141.8K, body 205.1K decoder parameters) is the
 #   smallest quarter-step scale at which no hidden layer of any method is narrower than 8 channels
 #   (face LSA-small channels [70, 17, 17, 9]; at 0.25 it has a 5-channel layer): params.min_channels
