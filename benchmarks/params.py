@@ -81,7 +81,7 @@ def build_context(cfg: DictConfig):
         return ctx
     V, F, labels, names = _template(cfg)
     ctx = counting_context(V, F, labels, str(cfg.dataset.name), family)
-    ctx.part_names = list(names) if names and len(names) == ctx.n_parts else None
+    ctx.part_names = list(names or []) or None   # reference_sr_layout ignores a list of another length
     return ctx
 
 

@@ -36,8 +36,7 @@ from .base import MeshMethod, query_sr, sr_tensors
 from .blocks.fourier import fourier_scale as _scale, sphere_code
 from .blocks.mlp import GroupedMLP
 from .blocks.parts import PartIndex
-from .budget import sis_local_dims, solve_sis_local_matched
-from .budget import reference_sr_layout, sis_local_params
+from .budget import reference_sr_layout, sis_local_dims, sis_local_params, solve_sis_local_matched
 from .sis import check_part_list, group_parts, resolve_sis_widths
 
 FUSIONS = ("paper", "none", "mixer")
