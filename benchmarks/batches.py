@@ -63,7 +63,8 @@ class BatchMaker:
         """``x_m`` (B,V,3) metres → batch dict (SR needs ``rng`` and the actual ``n_points``, or
         ``inputs`` = (SRSample, noise (B,S,3) metres or None) drawn beforehand, see ``paired_inputs``)."""
         xm = torch.as_tensor(np.asarray(x_m, dtype=np.float32), device=self.device)
-        batch: dict[str, Any] = {"x": self.to_model(xm)}
+        # "normalized": the model space of this batch (task.normalize), for methods that convert to metres (BCI)
+        batch: dict[str, Any] = {"x": self.to_model(xm), "normalized": self.normalize}
         if self.sr:
             if inputs is not None:
                 s, noise = inputs

@@ -6,6 +6,11 @@ run's checkpoint (``eval.checkpoint``: best | last) and rewrites ``metrics.json`
 """
 from __future__ import annotations
 
+if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at start (benchmarks/allocator.py)
+    from benchmarks.allocator import reexec_tuned
+
+    reexec_tuned()
+
 import logging
 import sys
 from pathlib import Path

@@ -11,6 +11,11 @@ no thresholds (informational).
 """
 from __future__ import annotations
 
+if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at start (benchmarks/allocator.py)
+    from benchmarks.allocator import reexec_tuned
+
+    reexec_tuned()
+
 import argparse
 import statistics
 import sys

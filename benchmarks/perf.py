@@ -36,6 +36,11 @@ absolute thresholds.
 """
 from __future__ import annotations
 
+if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at start (benchmarks/allocator.py)
+    from benchmarks.allocator import reexec_tuned
+
+    reexec_tuned()
+
 import argparse
 import json
 import math
@@ -53,6 +58,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 import torch
 
+from benchmarks import allocator
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import atomic_path, save_json
 
@@ -210,7 +216,9 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
     model.train()
     model.zero_grad(set_to_none=True)
     for p in precisions:
-        step(small, p)                      # warm-up (allocations, Adam state, autocast caches)
+        step(small, p)                      # warm-up (Adam state, autocast caches) …
+        step(big, p)                        # … and at full size: the first full-size steps grow the heap
+                                            # (first-touch page faults, once per process; benchmarks/allocator.py)
     times: dict[str, list[float]] = {p: [] for p in precisions}
     for _ in range(train_steps):            # interleaved: every precision sees the same machine load
         if local_gemm:                      # … and so does the GEMM reference (one product per round)
@@ -518,7 +526,10 @@ def measure_decode_scaling(methods: Sequence[str], points: Sequence[int], datase
                            memory_gib: float = 2.0) -> tuple[list[dict], dict[str, float | None]]:
     cmd = [sys.executable, "-m", "benchmarks.perf", "--decode-child", ",".join(methods), "--decode-points",
            ",".join(str(p) for p in points), "--dataset", dataset, "--size", size, "--decode-memory-gib", str(memory_gib)]
-    env = dict(os.environ, PYTHONPATH=str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    # glibc's default allocator, as `benchmarks.export_mesh` has: peak RSS is what this table is for, and the
+    # tuned heap keeps fragments (measured: SIS at 10^6 points 1.87 GiB tuned vs ~1 GiB with the defaults)
+    env = allocator.system_env()
+    env["PYTHONPATH"] = str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")
     r = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=None, text=True, cwd=REPO, env=env, timeout=900)
     if r.returncode != 0:
         raise RuntimeError("decode-scaling child failed (its stderr is above)")
@@ -547,7 +558,8 @@ def environment() -> dict[str, Any]:
     return {"torch": torch.__version__, "numpy": np.__version__, "python": platform.python_version(),
             "threads": torch.get_num_threads(), "cpu_count": os.cpu_count(), "machine": platform.machine(),
             "amx_bf16": "amx_bf16" in flags, "avx512_bf16": "avx512_bf16" in flags,
-            "mkldnn_bf16": bool(getattr(torch.backends.mkldnn, "is_available", lambda: False)())}
+            "mkldnn_bf16": bool(getattr(torch.backends.mkldnn, "is_available", lambda: False)()),
+            **allocator.describe()}
 
 
 def run_suite(args) -> dict[str, Any]:
@@ -650,10 +662,12 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
     env, st = res["environment"], res["settings"]
     L = ["# Performance (benchmarks.perf)", "",
          f"`python -m benchmarks.perf` — {st['dataset']}-{st['size']}, batch {st['batch_size']}, "
-         f"{st['train_steps']} timed training steps per precision for the MLP methods ({st.get('conv_train_steps')} for the mesh-convolution ones), interleaved, after a warm-up step on a batch of 8 (median reported), "
+         f"{st['train_steps']} timed training steps per precision for the MLP methods ({st.get('conv_train_steps')} for the mesh-convolution ones), interleaved, after warm-up steps on a batch of 8 and on a full batch (median reported), "
          f"{st['infer_batches']} timed inference batches; torch {env['torch']}, {env['threads']} threads on "
          f"{env['cpu_count']} CPUs of an **{env.get('cpu_model', 'unnamed CPU')}** (AMX-BF16: {env['amx_bf16']}, "
-         f"AVX512-BF16: {env.get('avx512_bf16')}). Whole run: {res['seconds'] / 60:.1f} min.",
+         f"AVX512-BF16: {env.get('avx512_bf16')}); allocator: {env.get('allocator', 'not recorded')} "
+         f"(`GLIBC_TUNABLES={env.get('glibc_tunables') or ''}`, benchmarks/allocator.py). "
+         f"Whole run: {res['seconds'] / 60:.1f} min.",
          *([""] + [f"**bf16 not timed here**: {res['bf16_skipped']}. The bf16 GEMM rate below was measured on a "
                    "40× smaller product; `train.precision=auto` picks fp32 on this CPU."] if res.get("bf16_skipped") else []),
          *([""] + [f"Note: {res['machine_note']}"] if res.get("machine_note") else []),
@@ -671,7 +685,7 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
          "reference; `gemm_fraction` divides by the ceiling measured first, as specified — the fp32 ceiling, "
          "also for a bf16 step, so it can exceed 1; `of its dtype's ceiling` divides the step's rate by the GEMM "
          "ceiling of the dtype it ran in (bf16 GEMM for bf16 steps).", "",
-         "| method | decoder params | points | samples/s fp32 (before) | samples/s bf16 (after) | speed-up | "
+         "| method | decoder params | points | samples/s fp32 | samples/s bf16 | bf16 speed-up | "
          "gemm_fraction fp32 → bf16 | gemm_fraction_local fp32 → bf16 (GEMM GFLOP/s beside it) | "
          "gemm_fraction of its dtype's ceiling | matmul_fraction_local fp32 → bf16 | GFLOP/sample | "
          "test-set inference (s, fp32) |",
@@ -700,7 +714,8 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
               f"One mesh encoded, then decoded at N uniformly random sphere points (parts in proportion to their "
               f"vertex counts) with `methods.decode.decode_chunked` (chunk length from a {res.get('decode_memory_gib', 2):g} GiB "
               "limit), in a fresh process; untrained weights (time and memory do not depend on them); peak RSS of the "
-              "whole process during that decode (VmHWM reset before it). sis_local: the points are first located in "
+              "whole process during that decode (VmHWM reset before it), with glibc's default allocator (as "
+              "`benchmarks.export_mesh`; the training tunables keep a fragmented heap). sis_local: the points are first located in "
               "the hulls of the mesh's 1,000 input samples (`locate s`, not included in `seconds`).", "",
               "| method | points | seconds | points/s | locate s | peak RSS (GiB) |", "|---|---:|---:|---:|---:|---:|"]
         for r in res["decode_scaling"]:
@@ -780,10 +795,27 @@ OPTIMISATION_NOTES = [
     "query points per mesh fit in the 2 GiB limit (table above); before, one call materialised every layer "
     "for all points (SIS: ~4 kB of activations per point by `bytes_per_query_point`, ~4 GiB at 10^6).",
     "10. **Rejected** (measured, slower or no change here): LSA's K×K mixing with a vertex-major gather instead "
-    "of `einsum` (LSA-Conv 3 → 16 channels, 1 thread: 0.160 → 0.243 s); tanh-approximated GELU (slower than "
-    "erf GELU on this CPU: forward 40 → 70 ms on 21M values, and it changes outputs); glibc `mallopt` to keep "
-    "freed activations in the heap (no measurable change). LSA-small is unchanged: its time is the shared "
-    "LSA-Conv encoder's gathers and the decoder's per-vertex mixing, which this issue did not speed up.",
+    "of `einsum` (LSA-Conv 3 → 16 channels, 1 thread: 0.160 → 0.243 s; re-measured with the whole layer "
+    "vertex-major — gathers, mix, Linear — within noise of `einsum`, so not adopted); tanh-approximated GELU "
+    "(slower than erf GELU on this CPU: forward 40 → 70 ms on 21M values, and it changes outputs); glibc "
+    "`mallopt` from inside the process (no measurable change: `mallopt` cannot raise the mmap threshold above "
+    "32 MB, and the activations that fault are larger — see 11); in-place ELU in the LSA-Conv, LSA-small and "
+    "FeaSt layers (one 32 → 16 LSA-small layer, batch 16, 1 thread: 0.47 → 0.35 s CPU time, but the whole "
+    "batch-64 step with the tunables of 11, alternating processes: LSA-small 4.0 / 3.9 → 4.0 / 3.5 s, FeaStNet "
+    "5.8 / 5.8 → 5.2 / 6.3 s — no measurable gain, and its backward from the result changes the last digits).",
+    "11. **glibc malloc tunables for the compute entry points** (`benchmarks/allocator.py`; train, evaluate, "
+    "perf and method_speed re-execute themselves once, before importing torch, with `GLIBC_TUNABLES` "
+    "mmap_threshold 4 GiB, trim_threshold 64 GiB, top_pad 1 GiB; `SISBENCH_ALLOCATOR=system` opts out; "
+    "timing.json and perf.json record `allocator`). Found with torch.profiler + `/usr/bin/time`: glibc serves "
+    "each activation above 32 MB with a fresh `mmap` and unmaps it on free, so every step page-faults its "
+    "activations in again — 6.4 M minor faults in three LSA-Conv layer steps (batch 16, 1 thread), more than "
+    "half their CPU time; with the tunables 0.46 M faults and the layer step 1.12 → 0.47 s. Bit-identical "
+    "outputs. This suite's own measurement of the same code (batch 64, 2 threads, machine shared with a "
+    "study run; glibc defaults, two runs → tunables, two runs, 10 minutes apart): LSA-small step 10.3 / 9.6 s "
+    "→ 4.0 / 3.9 s once the heap has grown (the first full-size step, 9.3 s, grows it: hence a warm-up step "
+    "at full size), FeaStNet 15.1 / 15.3 s → 5.8 / 5.8 s; inference batches 4.2 / 4.0 s → 1.6 / 1.6 s (LSA-small), "
+    "4.6 / 5.3 s → 2.1 / 1.8 s (FeaStNet). 1 thread, batch 8, median of alternating processes: SIS step "
+    "1.20 → 1.02 s CPU time (−15 %, noisier). Cost: a process keeps its peak heap until it exits.",
     "",
 ]
 
@@ -804,7 +836,8 @@ def parse_args(argv=None):
     ap.add_argument("--size", default="full", choices=("tiny", "small", "full"))
     ap.add_argument("--batch", type=int, default=64)
     ap.add_argument("--train-steps", type=int, default=3, help="timed training steps per precision (MLP methods)")
-    ap.add_argument("--conv-train-steps", type=int, default=2, help="timed training steps (mesh-convolution methods)")
+    ap.add_argument("--conv-train-steps", type=int, default=3,
+                    help="timed training steps (mesh-convolution methods)")
     ap.add_argument("--infer-batches", type=int, default=2)
     ap.add_argument("--methods", type=lambda s: s.split(","), default=list(METHODS))
     ap.add_argument("--precisions", type=lambda s: s.split(","), default=["fp32", "bf16"])

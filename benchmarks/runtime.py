@@ -16,6 +16,7 @@ import numpy as np
 import torch
 from omegaconf import DictConfig, OmegaConf
 
+from benchmarks import allocator
 from data_pipelines.errors import UserError
 from data_pipelines.mesh_io import atomic_path
 
@@ -167,6 +168,7 @@ def environment_info(device: torch.device) -> dict[str, Any]:
         "torch": torch.__version__,
         "numpy": np.__version__,
         "cpu_count": os.cpu_count(),
+        **allocator.describe(),
     }
     if device.type == "cuda":
         info["cuda_device"] = torch.cuda.get_device_name(device)

@@ -18,6 +18,11 @@ may be raised to extend a run). A folder holding another config's run is an erro
 """
 from __future__ import annotations
 
+if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at start (benchmarks/allocator.py)
+    from benchmarks.allocator import reexec_tuned
+
+    reexec_tuned()
+
 import logging
 import math
 import sys

@@ -4,7 +4,9 @@ v̂(q) = Σ_k λ_k v_k over the containing spherical triangle (1, 2, 3) of the q
 the same triangles and central barycentric weights λ the learned SR models use.
 ``space: metric`` (default) interpolates in metres — input points are de-normalised with their own
 per-vertex mean/std and the result is normalised with the query's — so BCI equals the reference
-code's interpolation of raw metres; ``space: input`` interpolates the inputs as given.
+code's interpolation of raw metres; ``space: input`` interpolates the inputs as given. A batch whose
+``normalized`` flag is False (``task.normalize=false``, the reference variant) is in metres already:
+both spaces then interpolate it as given, and the result is in metres (what the caller expects).
 """
 from __future__ import annotations
 
@@ -37,13 +39,17 @@ class BCI(MeshMethod):
     def encode(self, batch: dict) -> dict:
         sr = sr_tensors(batch, self.method_name)
         pts = sr["points_xyz"].to(torch.float64)
-        if self.space == "metric":
+        # de-normalise only what is normalised: dividing metres by the std of a rigid part (~1e-12) gave
+        # 1e15 mm errors under task.normalize=false
+        convert = self.space == "metric" and bool(batch.get("normalized", True))
+        if convert:
             ids = sr["sample_ids"].to(self.std.device)
             pts = pts.to(self.std.device) * self.std[ids].double() + self.mean[ids].double()
-        return {"points": pts, "sr": sr}
+        return {"points": pts, "sr": sr, "convert": convert}
 
     def decode(self, code: dict, query: dict | None = None) -> torch.Tensor:
         pts, sr = code["points"], code["sr"]
+        convert = code.get("convert", self.space == "metric")
         if query is None:
             qids = sr["query_ids"].to(self.std.device)
             tri, bary = sr["tri"], sr["bary"]
@@ -51,7 +57,7 @@ class BCI(MeshMethod):
         else:
             tri, bary = query_sr(query, self.method_name)
             mean, std = query.get("mean"), query.get("std")
-            if self.space == "metric" and (mean is None or std is None):
+            if convert and (mean is None or std is None):
                 raise UserError("bci: a metric-space query needs 'mean' and 'std'")
         B, S, _ = pts.shape
         if tri.numel() and (tri.min() < 0 or tri.max() >= S):
@@ -60,6 +66,6 @@ class BCI(MeshMethod):
         flat = (tri + torch.arange(B, device=pts.device)[:, None, None] * S).reshape(-1)
         vk = pts.reshape(B * S, 3).index_select(0, flat).reshape(*tri.shape, 3)
         v = (bary.to(torch.float64)[..., None] * vk).sum(2)
-        if self.space == "metric":
+        if convert:
             v = (v - torch.as_tensor(mean).to(v.device).double()) / torch.as_tensor(std).to(v.device).double()
         return v.float()

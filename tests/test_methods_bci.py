@@ -35,3 +35,32 @@ def test_bci_exact_for_linear_coordinates():
     with torch.no_grad():
         yi = BCI(ctx, space="input")(batch)[0].double().numpy() * std + mean
     assert np.abs(yi - (p @ A.T + b)).max() > 1e-3
+
+
+@pytest.mark.parametrize("space", ["metric", "input"])
+def test_bci_in_metres_when_the_task_does_not_normalise(space):
+    """task.normalize=false (the reference variant) hands BCI metres: it must interpolate them as
+    they are and answer in metres — the same surface as the normalised run's, converted. (Before the
+    fix, metric space de-normalised metres again and divided by a rigid part's ~0 std: 1e15 mm.)"""
+    from bench_helpers import compose_cfg
+    from benchmarks.batches import BatchMaker, actual_points, paired_inputs
+    from benchmarks.evaluate import build_model
+    from reliability_helpers import face_run_data
+
+    data = face_run_data()
+    X = np.asarray(data.splits["test"][:4])
+    out = {}
+    for norm in (True, False):
+        cfg = compose_cfg(["profile=test", "method=bci", "task=super_resolution", f"method.space={space}",
+                           f"task.normalize={str(norm).lower()}"])
+        bm = BatchMaker(data, cfg, torch.device("cpu"))
+        n = actual_points(int(cfg.task.points), data)
+        batch = bm.make(X, None, n, inputs=paired_inputs(bm, 2, "test", np.arange(4), 0, int(cfg.task.points), n))
+        assert batch["normalized"] is norm
+        model, _ = build_model(cfg, data)
+        with torch.no_grad():
+            out[norm] = bm.to_metres(model(batch)).double().numpy()
+    err_mm = 1000 * np.linalg.norm(out[False] - X, axis=-1).mean()
+    assert err_mm < 50, err_mm                                # a face-sized interpolation error, not 1e15
+    if space == "metric":                                     # metres interpolated either way: one surface
+        np.testing.assert_allclose(out[False], out[True], atol=1e-5)

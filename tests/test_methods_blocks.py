@@ -112,6 +112,44 @@ def test_lsa_conv_identity_init_is_plain_gather_and_counts():
     assert small.adjweight.grad.abs().sum() > 0 and small.bases.grad.abs().sum() > 0
 
 
+def _lsa_formula(x, nb, A, linear, act, residual=None):
+    """The LSA formula written out, no fast path: y_{n,t} = Σ_k A_n[k,t] x_{nbr(n,k)}, ELU, Linear."""
+    F = torch.nn.functional
+    xz = torch.cat([x[:, :-1], torch.zeros_like(x[:, -1:])], 1)
+    g = xz[:, nb]                                                 # (B, N, K, C)
+    mixed = (A[None, :, :, :, None] * g[:, :, :, None, :]).sum(2)  # (B, N, T, C)
+    y = F.linear(F.elu(mixed.flatten(2)), linear.weight, linear.bias)
+    y = F.elu(y) if act == "elu" else y
+    return y if residual is None else y + residual(xz[:, :-1])
+
+
+@pytest.mark.parametrize("act", ["elu", "identity"])
+def test_lsa_convs_equal_the_formula_on_fixed_weights_forward_and_gradients(act):
+    """Random (not identity) mixing matrices, float64: output and every gradient of the in-place
+    fast path equal autograd through the written-out formula."""
+    torch.manual_seed(3)
+    nb = _nbrs()
+    for conv in (LSAConv(4, 5, nb, act), LSASmallConv(4, 5, nb, act)):
+        conv = conv.double()
+        with torch.no_grad():
+            for p in conv.parameters():
+                p.normal_()
+        x = torch.randn(3, 7, 4, dtype=torch.float64, requires_grad=True)
+        if isinstance(conv, LSAConv):
+            A, res = conv.adjweight[:6], conv.residual
+        else:
+            A, res = torch.einsum("ns,skt->nkt", conv.adjweight[:6], conv.bases), None
+        want = _lsa_formula(x, nb, A, conv.linear, act, res)
+        w = torch.randn_like(want)
+        grads_want = torch.autograd.grad((want * w).sum(), [x, *conv.parameters()])
+        y = conv(x)
+        assert (y[:, -1] == 0).all()
+        torch.testing.assert_close(y[:, :6], want)
+        grads = torch.autograd.grad((y[:, :6] * w).sum(), [x, *conv.parameters()])
+        for g, gw in zip(grads, grads_want):
+            torch.testing.assert_close(g, gw)
+
+
 def test_encoder_count_coma_sizes():
     L = [5023, 1256, 314, 79, 20]
     assert encoder_params(L) == 821_332                          # reference_code.md §3.1
