@@ -112,6 +112,7 @@ stages:
       - benchmarks/metrics.py
       - benchmarks/timing.py
       - benchmarks/runtime.py
+      - benchmarks/allocator.py
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
@@ -153,6 +154,7 @@ stages:
       - benchmarks/metrics.py
       - benchmarks/timing.py
       - benchmarks/runtime.py
+      - benchmarks/allocator.py
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
