@@ -16,6 +16,10 @@
 #   (1.9-2.8 %) and TDeform (1.1-2.8 %) do not in every seed. 2 h on quiet cores allows at most ~29
 #   epochs ((7,200 s − 7 min) / 225 s), and 28 do not suffice for SIS: a 28-epoch run (same total
 #   decay) was at 1.90 mm val L2 at epoch 24 (20-epoch run: 2.42), still improving 0.7 % an epoch.
+# Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
+#   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
+#   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
+#   the others within noise (its activations stay under glibc's 32 MB mmap threshold): the sizing stands.
 # Budget: 0.375 × the paper's Table I counts (face 141.8K, body 205.1K decoder parameters) is the
 #   smallest quarter-step scale at which no hidden layer of any method is narrower than 8 channels
 #   (face LSA-small channels [70, 17, 17, 9]; at 0.25 it has a 5-channel layer): params.min_channels
