@@ -110,12 +110,17 @@ def claims_table(claims: dict[str, pd.DataFrame]) -> list[str]:
 def convergence(frames: dict[str, list[pd.DataFrame]]) -> list[str]:
     out = []
     for v, dfs in frames.items():
-        rows = pd.concat([d[["dataset", "method", "converged"]] for d in dfs if d is not None], ignore_index=True)
+        cols = ["dataset", "method", "converged"] + (["status"] if all("status" in d for d in dfs if d is not None) else [])
+        rows = pd.concat([d[cols] for d in dfs if d is not None], ignore_index=True)
         rows = rows[rows["method"] != "bci"].drop_duplicates(["dataset", "method"])   # BCI is not trained
+        ran = rows["status"].fillna("").astype(str).ne("missing") if "status" in rows else pd.Series(True, rows.index)
         ok = rows["converged"].map(_converged)
-        out.append(f"- {v} variant: {int(ok.sum())} of {len(rows)} trained runs converged (all seeds)"
-                   + ("" if ok.all() else ": still improving — " + ", ".join(
-                       f"{m}/{d}" for d, m in rows.loc[~ok, ["dataset", "method"]].itertuples(index=False))))
+        improving = rows.loc[ran & ~ok, ["dataset", "method"]].itertuples(index=False)
+        missing = rows.loc[~ran, ["dataset", "method"]].itertuples(index=False)
+        text = [", ".join(f"{m}/{d}" for d, m in improving), ", ".join(f"{m}/{d}" for d, m in missing)]
+        out.append(f"- {v} variant: {int((ok & ran).sum())} of {int(ran.sum())} trained runs converged (all seeds)"
+                   + (f": still improving — {text[0]}" if text[0] else "")
+                   + (f"; not run yet — {text[1]}" if text[1] else ""))
     return out + [""]
 
 
