@@ -28,6 +28,11 @@ TUNABLES = {
 OPT_OUT_ENV = "SISBENCH_ALLOCATOR"      # "system": glibc's defaults
 
 
+def _entries(value: str) -> list[tuple[str, str]]:
+    """``GLIBC_TUNABLES`` ("name=value:name=value") → [(name, value), …]."""
+    return [tuple(kv.split("=", 1)) if "=" in kv else (kv, "") for kv in value.split(":") if kv]
+
+
 def _is_glibc() -> bool:
     return sys.platform.startswith("linux") and platform.libc_ver()[0] == "glibc"
 
@@ -39,7 +44,7 @@ def tuned_env(env: dict[str, str] | None = None) -> dict[str, str] | None:
     if env.get(OPT_OUT_ENV, "").lower() == "system" or not _is_glibc():
         return None
     given = [kv for kv in env.get("GLIBC_TUNABLES", "").split(":") if kv]
-    names = {kv.split("=", 1)[0] for kv in given}
+    names = {k for k, _ in _entries(env.get("GLIBC_TUNABLES", ""))}
     missing = [f"{k}={v}" for k, v in TUNABLES.items() if k not in names]
     if not missing:
         return None
@@ -51,7 +56,7 @@ def system_env(env: dict[str, str] | None = None) -> dict[str, str]:
     """``env`` for a child that must run on glibc's defaults (a memory-bounded measurement: the
     tuned heap keeps its fragments, so peak RSS no longer shows what the computation needs)."""
     env = dict(os.environ if env is None else env)
-    kept = [kv for kv in env.get("GLIBC_TUNABLES", "").split(":") if kv and kv.split("=", 1)[0] not in TUNABLES]
+    kept = [f"{k}={v}" if v else k for k, v in _entries(env.get("GLIBC_TUNABLES", "")) if k not in TUNABLES]
     env.pop("GLIBC_TUNABLES", None)
     if kept:
         env["GLIBC_TUNABLES"] = ":".join(kept)
@@ -73,8 +78,7 @@ def reexec_tuned() -> None:
 def describe() -> dict[str, object]:
     """What timing.json / perf.json record about the allocator of this process."""
     value = os.environ.get("GLIBC_TUNABLES", "")
-    ours = {kv.split("=", 1)[0]: kv.split("=", 1)[1] for kv in value.split(":") if "=" in kv
-            and kv.split("=", 1)[0] in TUNABLES}
+    ours = {k for k, _ in _entries(value) if k in TUNABLES}
     if not _is_glibc():
         state = "not glibc: system allocator"
     elif os.environ.get(OPT_OUT_ENV, "").lower() == "system":
