@@ -82,8 +82,14 @@ stages:
         - benchmarks/layout.py
         - benchmarks/params.py
         - methods
+        - data_pipelines/errors.py
+        - data_pipelines/mesh_io.py
         - data_pipelines/prepared.py
         - data_pipelines/hierarchy.py
+        - data_pipelines/topology.py
+        - data_pipelines/parameterize.py
+        - data_pipelines/spherical.py
+        - data_pipelines/holes.py
         - conf/dataset/${item}.yaml
         - conf/method
         - ${paths.data}/prepared/${item}-${dataset.size}

@@ -410,19 +410,29 @@ def test_queued_dvc_sweep_is_aggregated(fake_pipeline, tmp_path):
     assert not (tmp_path / "other").exists()
 
 
-@pytest.mark.parametrize("stage", ["train_reconstruction", "train_super_resolution"])
-def test_train_stage_deps_cover_the_code_it_runs(stage):
-    """Every module of this repo that a train run imports (the entry point at import time, the
-    method and data code it loads while running) is a dependency of the train stages, so editing
-    it reruns them."""
-    code = ("import sys, json, benchmarks.train, benchmarks.batches, benchmarks.fastpath, methods, "
-            "methods.sis, methods.sis_local, methods.lsa_small, methods.feastnet, methods.tdeform, methods.bci; "
+METHOD_MODULES = "methods, methods.sis, methods.sis_local, methods.lsa_small, methods.feastnet, methods.tdeform, methods.bci"
+# what each stage's entry point imports at import time and loads while running (lazy imports included)
+STAGE_IMPORTS = {
+    "train_reconstruction": f"benchmarks.train, benchmarks.batches, benchmarks.fastpath, {METHOD_MODULES}",
+    "train_super_resolution": f"benchmarks.train, benchmarks.batches, benchmarks.fastpath, {METHOD_MODULES}",
+    "count_params": f"benchmarks.params, methods.context, data_pipelines.prepared, data_pipelines.hierarchy, "
+                    f"data_pipelines.topology, data_pipelines.parameterize, {METHOD_MODULES}",
+}
+
+
+@pytest.mark.parametrize("stage", sorted(STAGE_IMPORTS))
+def test_stage_deps_cover_the_code_it_runs(stage):
+    """Every module of this repo that a stage imports (the entry point at import time, the
+    method and data code it loads while running) is a dependency of the stage, so editing it
+    reruns them."""
+    code = (f"import sys, json, {STAGE_IMPORTS[stage]}; "
             "print(json.dumps(sorted({m.__file__ for m in list(sys.modules.values()) if getattr(m, '__file__', None)})))")
     out = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True).stdout
     venv = REPO / ".venv"
     mine = sorted(str(Path(f).resolve().relative_to(REPO)) for f in json.loads(out) if Path(f).is_absolute()
                   and Path(f).resolve().is_relative_to(REPO) and not Path(f).resolve().is_relative_to(venv)
                   and Path(f).name != "__init__.py" and Path(f).suffix == ".py")
-    deps = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage]["deps"]
+    spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage]
+    deps = spec.get("do", spec)["deps"]                  # foreach stages keep theirs under `do`
     missing = [f for f in mine if not any(f == d or f.startswith(d.rstrip("/") + "/") for d in deps)]
     assert mine and not missing, missing
