@@ -25,7 +25,8 @@ from data_pipelines.mesh_io import atomic_path
 VARIANTS = ("paper", "reference")
 FUSION = {("paper", "sis_local"): "paper (Eq. 6)", ("reference", "sis_local"): "mixer (code)",
           ("paper", "sis_wo_fusion"): "none (SIS w/o)", ("reference", "sis_wo_fusion"): "none (code layout)",
-          ("paper", "bci"): "BCI"}
+          ("paper", "bci"): "BCI", ("reference", "bci"): "BCI"}   # BCI is not trained: one column, the
+                                                                  # paper variant's where both exist
 
 
 def _read(path: Path) -> pd.DataFrame | None:
@@ -80,7 +81,7 @@ def fusion_table(sr: dict[str, pd.DataFrame], comp: dict[str, pd.DataFrame]) -> 
     if not frames:
         return ["(no super-resolution results yet)", ""]
     df = pd.concat(frames, ignore_index=True)
-    cols = [c for c in FUSION.values() if c in set(df["column"])]
+    cols = [c for c in dict.fromkeys(FUSION.values()) if c in set(df["column"])]
     verdicts = {}
     for v, c in comp.items():
         sel = c[(c["task"] == "super_resolution") & (c["a"] == "sis_local") & (c["b"] == "sis_wo_fusion")]
@@ -88,7 +89,9 @@ def fusion_table(sr: dict[str, pd.DataFrame], comp: dict[str, pd.DataFrame]) -> 
             verdicts[(v, r.dataset, int(r.points))] = f"{r.verdict} ({r.mean_diff:+.3g} mm [{r.ci_low:+.3g}, {r.ci_high:+.3g}])"
     rows = []
     for (ds, pts), g in df.groupby(["dataset", "points"], sort=True):
-        vals = {r.column: _fmt(r.l2_mm, r.get("l2_mm_ci95_seeds")) for _, r in g.iterrows()}
+        vals: dict[str, str] = {}
+        for _, r in g.iterrows():                     # frames are in VARIANTS order: the first one wins
+            vals.setdefault(r.column, _fmt(r.l2_mm, r.get("l2_mm_ci95_seeds")))
         rows.append([ds, int(pts), *[vals.get(c, "–") for c in cols],
                      *[verdicts.get((v, ds, int(pts)), "–") for v in sr]])
     head = ["dataset", "points", *[f"{c} L2 mm" for c in cols], *[f"{v}: fused − none" for v in sr]]
