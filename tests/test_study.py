@@ -147,15 +147,16 @@ def test_study_summary_side_by_side(tmp_path):
                                            "b": "sis_wo_fusion", "points": 100, "verdict": "A better", "mean_diff": -0.05,
                                            "ci_low": -0.07, "ci_high": -0.03}])
         put(v, "claims.csv", [{"claim": "C7", "statement": "fusion beats SIS w/o", "verdict": f"{v}-verdict"}])
-    # a dataset only the reference variant has run: its (untrained, variant-independent) BCI still shows
+    # a dataset only the reference variant has run: its BCI shows in its own column
     ref_sr = pd.read_csv(tmp_path / "reference" / "tables" / "super_resolution.csv")
     put("reference", "tables/super_resolution.csv", [*ref_sr.to_dict("records"), {
         "dataset": "synth_body", "method": "bci", "points": 100, "l2_mm": 40.0, "l2_mm_ci95_seeds": 0.01, "converged": None}])
     md = write_summary(tmp_path).read_text()
-    assert "| synth_body | 100 | – | – | – | – | 40.0 ± 0.01 | – | – |" in md
+    assert "| synth_body | 100 | – | – | – | – | – | 40.0 ± 0.01 | – | – |" in md
     assert "our ranking differs from the paper's on COMA" in md            # 1 sis, 2 lsa vs the paper's lsa, sis
-    assert "| paper (Eq. 6) L2 mm | mixer (code) L2 mm | none (SIS w/o) L2 mm | none (code layout) L2 mm | BCI L2 mm" in md
-    assert "| synth_face | 100 | 0.5 ± 0.01 | 0.6 ± 0.01 | 0.55 ± 0.01 | 0.55 ± 0.01 | 2 ± 0.01 | A better" in md
+    assert ("| paper (Eq. 6) L2 mm | mixer (code) L2 mm | none (SIS w/o) L2 mm | none (code layout) L2 mm | "
+            "BCI (paper variant) L2 mm | BCI (reference variant) L2 mm |") in md
+    assert "| synth_face | 100 | 0.5 ± 0.01 | 0.6 ± 0.01 | 0.55 ± 0.01 | 0.55 ± 0.01 | 2 ± 0.01 | 2 ± 0.01 | A better" in md
     assert "| C7 | fusion beats SIS w/o | paper-verdict | reference-verdict |" in md
     assert "paper variant: 4 of 5 trained runs converged" in md and "still improving — tdeform/synth_face" in md
     with pytest.raises(UserError, match="no variant has tables"):

@@ -25,8 +25,9 @@ from data_pipelines.mesh_io import atomic_path
 VARIANTS = ("paper", "reference")
 FUSION = {("paper", "sis_local"): "paper (Eq. 6)", ("reference", "sis_local"): "mixer (code)",
           ("paper", "sis_wo_fusion"): "none (SIS w/o)", ("reference", "sis_wo_fusion"): "none (code layout)",
-          ("paper", "bci"): "BCI", ("reference", "bci"): "BCI"}   # BCI is not trained: one column, the
-                                                                  # paper variant's where both exist
+          # BCI is not trained, but it interpolates within parts: the reference body's 10 parts give
+          # it other numbers than the paper's 6 (on the face both variants agree to 1e-8)
+          ("paper", "bci"): "BCI (paper variant)", ("reference", "bci"): "BCI (reference variant)"}
 
 
 def _read(path: Path) -> pd.DataFrame | None:
@@ -81,7 +82,7 @@ def fusion_table(sr: dict[str, pd.DataFrame], comp: dict[str, pd.DataFrame]) -> 
     if not frames:
         return ["(no super-resolution results yet)", ""]
     df = pd.concat(frames, ignore_index=True)
-    cols = [c for c in dict.fromkeys(FUSION.values()) if c in set(df["column"])]
+    cols = [c for c in FUSION.values() if c in set(df["column"])]
     verdicts = {}
     for v, c in comp.items():
         sel = c[(c["task"] == "super_resolution") & (c["a"] == "sis_local") & (c["b"] == "sis_wo_fusion")]
@@ -89,9 +90,7 @@ def fusion_table(sr: dict[str, pd.DataFrame], comp: dict[str, pd.DataFrame]) -> 
             verdicts[(v, r.dataset, int(r.points))] = f"{r.verdict} ({r.mean_diff:+.3g} mm [{r.ci_low:+.3g}, {r.ci_high:+.3g}])"
     rows = []
     for (ds, pts), g in df.groupby(["dataset", "points"], sort=True):
-        vals: dict[str, str] = {}
-        for _, r in g.iterrows():                     # frames are in VARIANTS order: the first one wins
-            vals.setdefault(r.column, _fmt(r.l2_mm, r.get("l2_mm_ci95_seeds")))
+        vals = {r.column: _fmt(r.l2_mm, r.get("l2_mm_ci95_seeds")) for _, r in g.iterrows()}
         rows.append([ds, int(pts), *[vals.get(c, "–") for c in cols],
                      *[verdicts.get((v, ds, int(pts)), "–") for v in sr]])
     head = ["dataset", "points", *[f"{c} L2 mm" for c in cols], *[f"{v}: fused − none" for v in sr]]
