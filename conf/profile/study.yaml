@@ -10,10 +10,13 @@
 #   → 75 s (quiet) to 95 s (shared) for one epoch of all six, × 3 seeds = 225-285 s per study epoch;
 #   20 epochs → 75-95 min of training, + ~5 min of evaluation (18 runs: 3-34 s each) and ~2 min of
 #   data stages, report and process start-up. Measured: 6,415 s (107 min) for synth_face, shared.
-#   synth_body is about the same size (1,250 vertices, 798 train meshes).
+#   synth_body is about the same size (1,250 vertices, 798 train meshes); its own run, nearly alone
+#   (medians of 60 epochs): sis 7.2, lsa_small 9.2, feastnet 14.9, tdeform 22.4, sis_local 18.9,
+#   sis_wo_fusion 10.8 → 83 s per epoch of all six; measured 5,903 s (98 min) in all.
 # Convergence at 20 epochs (results/study/paper, the 2 %-over-the-last-20 % rule): the super-
 #   resolution runs and FeaStNet converge in every seed; SIS (2.2-2.5 % in the last 4 epochs), LSA-small
-#   (1.9-2.8 %) and TDeform (1.1-2.8 %) do not in every seed. 2 h on quiet cores allows at most ~29
+#   (1.9-2.8 %) and TDeform (1.1-2.8 %) do not in every seed; on synth_body only TDeform converges in
+#   every seed (a plateau), SIS in 1 of 3, LSA-small, FeaStNet and SIS local in none (2.2-6.1 %). 2 h on quiet cores allows at most ~29
 #   epochs ((7,200 s − 7 min) / 225 s), and 28 do not suffice for SIS: a 28-epoch run (same total
 #   decay) was at 1.90 mm val L2 at epoch 24 (20-epoch run: 2.42), still improving 0.7 % an epoch.
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
