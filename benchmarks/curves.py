@@ -71,9 +71,25 @@ class LiveCurves:
         self.live.end()
 
 
+def published_curve_dir(run_dir: Path) -> Path | None:
+    """Where the pipeline publishes a run's curves, for a run folder in the published layout:
+    ``<results>/runs/<task>/<dataset>/<method>[/seed<k>]`` → ``<results>/curves/<task>/<dataset>/
+    <method>[/seed<k>]`` (benchmarks/stages/launch.py ``publish_curves``); None outside a ``runs/``."""
+    parts = Path(run_dir).parts
+    if "runs" not in parts:
+        return None
+    i = len(parts) - 1 - parts[::-1].index("runs")
+    return Path(*parts[:i], "curves", *parts[i + 1:]) if i + 1 < len(parts) else None
+
+
 def read_curve(run_dir: Path, name: str = "val_l2_mm") -> list[tuple[int, float]]:
-    """(epoch, value) rows of one DVCLive curve of a run folder ([] when absent)."""
+    """(epoch, value) rows of one DVCLive curve of a run folder ([] when absent): the run's own
+    ``dvclive/`` (a trained run) or, for a published run (metrics.json in git), its published copy,
+    so a report regenerated from ``results/…/runs`` draws the same learning curves."""
     path = Path(run_dir) / LIVE_DIR / "plots" / "metrics" / f"{name}.tsv"
+    if not path.is_file():
+        pub = published_curve_dir(Path(run_dir))
+        path = pub / f"{name}.tsv" if pub is not None else path
     if not path.is_file():
         return []
     with open(path, newline="") as fh:

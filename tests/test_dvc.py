@@ -436,3 +436,24 @@ def test_stage_deps_cover_the_code_it_runs(stage):
     deps = spec.get("do", spec)["deps"]                  # foreach stages keep theirs under `do`
     missing = [f for f in mine if not any(f == d or f.startswith(d.rstrip("/") + "/") for d in deps)]
     assert mine and not missing, missing
+
+
+def test_publish_metrics_publishes_the_qualitative_input(tmp_path, monkeypatch):
+    """The train stage publishes each seed's metrics/timing and, for super-resolution, the first seed's
+    qualitative.npz, so `benchmarks.report --runs <results>/runs` redraws plots/qualitative from git."""
+    from benchmarks.stages import launch
+
+    run = tmp_path / "runs" / "sis_local"
+    metrics = {k: 1.0 for k in launch.REQUIRED_METRICS} | {"l2_mm_by_points": {}, "seeds": [3, 5]}
+    for sub in ("", "seed3", "seed5"):
+        (run / sub).mkdir(parents=True, exist_ok=True)
+        (run / sub / "metrics.json").write_text(json.dumps(metrics))
+        (run / sub / "qualitative.npz").write_bytes(f"npz of {sub or 'run'}".encode())
+    monkeypatch.setattr(launch, "run_dir", lambda item, cfg: run)
+    monkeypatch.setattr(launch, "results_dir", lambda cfg: tmp_path / "results")
+    for task in ("super_resolution", "reconstruction"):
+        dst = launch.publish_metrics({"task": task, "dataset": "synth_face", "method": "sis_local"}, None)
+        assert sorted(p.relative_to(dst.parent).as_posix() for p in dst.parent.rglob("*") if p.is_file()) == (
+            ["metrics.json", "seed3/metrics.json", "seed3/qualitative.npz", "seed5/metrics.json"]
+            if task == "super_resolution" else ["metrics.json", "seed3/metrics.json", "seed5/metrics.json"])
+    assert (tmp_path / "results/runs/super_resolution/synth_face/sis_local/seed3/qualitative.npz").read_bytes() == b"npz of seed3"

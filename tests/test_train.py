@@ -212,3 +212,28 @@ def test_learning_curves_and_converged(tmp_path, data):
     assert read_curve(tmp_path / "part") == rows and resumed["converged"] == full["converged"]
     loose = run(tmp_path / "loose", data, ["eval.converged.min_rel_improvement=10.0"])
     assert loose["converged"] is True
+
+
+def test_published_runs_keep_their_learning_curves(tmp_path):
+    """A run published into git (<results>/runs/<task>/<dataset>/<method>/seed<k>/metrics.json, its
+    curves under <results>/curves/…) reads its curves from the published copy, so a report regenerated
+    from `results/…/runs` draws the learning curves (it drew 'no curves' before)."""
+    import shutil
+
+    from benchmarks.curves import published_curve_dir, read_curve
+
+    run_dir = tmp_path / "results" / "runs" / "reconstruction" / "synth_face" / "sis" / "seed2"
+    run_dir.mkdir(parents=True)
+    (run_dir / "metrics.json").write_text("{}")
+    assert read_curve(run_dir) == []
+    pub = tmp_path / "results" / "curves" / "reconstruction" / "synth_face" / "sis" / "seed2"
+    assert published_curve_dir(run_dir) == pub
+    pub.mkdir(parents=True)
+    (pub / "val_l2_mm.tsv").write_text("timestamp\tstep\tval_l2_mm\n0\t1\t3.5\n0\t2\t2.5\n")
+    assert read_curve(run_dir) == [(1, 3.5), (2, 2.5)]
+    live = run_dir / "dvclive" / "plots" / "metrics"          # the run's own curves come first
+    live.mkdir(parents=True)
+    shutil.copy(pub / "val_l2_mm.tsv", live / "val_l2_mm.tsv")
+    (pub / "val_l2_mm.tsv").write_text("timestamp\tstep\tval_l2_mm\n0\t1\t9.0\n")
+    assert read_curve(run_dir) == [(1, 3.5), (2, 2.5)]
+    assert published_curve_dir(tmp_path / "elsewhere") is None

@@ -401,12 +401,19 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
     dst = results_dir(cfg) / "runs" / item["task"] / item["dataset"] / item["method"] / "metrics.json"
     # a multi-seed run: each seed's metrics.json and timing.json too (the paired comparisons nest
     # their bootstrap over seeds), so the report regenerates from results/ alone
-    for s in metrics.get("seeds") or ():
+    seeds = [int(s) for s in metrics.get("seeds") or ()]
+    for s in seeds:
         for name in ("metrics.json", "timing.json"):
-            f = src.parent / f"seed{int(s)}" / name
+            f = src.parent / f"seed{s}" / name
             if f.is_file():
-                with atomic_path(dst.parent / f"seed{int(s)}" / name) as tmp:
+                with atomic_path(dst.parent / f"seed{s}" / name) as tmp:
                     tmp.write_bytes(f.read_bytes())
+    # the qualitative figure's input (super-resolution, test mesh 0; the first seed's for a multi-seed
+    # run, ~0.1 MB), so the report's figure regenerates from results/ alone as its tables do
+    rel = Path(f"seed{seeds[0]}") / "qualitative.npz" if seeds else Path("qualitative.npz")
+    if item["task"] == "super_resolution" and (src.parent / rel).is_file():
+        with atomic_path(dst.parent / rel) as tmp:
+            tmp.write_bytes((src.parent / rel).read_bytes())
     with atomic_path(dst) as tmp:
         tmp.write_bytes(src.read_bytes())
     return dst
