@@ -87,9 +87,11 @@ def read_curve(run_dir: Path, name: str = "val_l2_mm") -> list[tuple[int, float]
     ``dvclive/`` (a trained run) or, for a published run (metrics.json in git), its published copy,
     so a report regenerated from ``results/…/runs`` draws the same learning curves."""
     path = Path(run_dir) / LIVE_DIR / "plots" / "metrics" / f"{name}.tsv"
-    if not path.is_file():
-        pub = published_curve_dir(Path(run_dir))
-        path = pub / f"{name}.tsv" if pub is not None else path
+    pub = published_curve_dir(Path(run_dir)) if not path.is_file() else None
+    if pub is not None:
+        # a single-seed run publishes its metrics.json beside its seed folder, its curves inside it
+        seeds = sorted(pub.glob(f"seed*/{name}.tsv"))
+        path = pub / f"{name}.tsv" if (pub / f"{name}.tsv").is_file() or len(seeds) != 1 else seeds[0]
     if not path.is_file():
         return []
     with open(path, newline="") as fh:

@@ -170,13 +170,16 @@ def discover_runs(root: Path) -> list[RunRecord]:
     multi-seed run aggregates (``<run>/seed<k>/`` with k in its ``seeds``), Hydra sweep jobs
     (folders under a ``multirun.yaml``: ``--sweeps`` reports those), hidden folders (``.hydra``,
     ``.inprogress``: DVC-launched runs not finished yet) and a run's DVCLive folder (``dvclive/``, whose
-    metrics.json holds the last epoch's curve values). Sorted by path."""
+    metrics.json holds the last epoch's curve values) and the sphere-map comparison's runs
+    (``sphere_map/`` directly under ``root``: ``sphere_map_comparison`` reports them). Sorted by path."""
     root = Path(root)
     if not root.is_dir():
         raise UserError(f"{root}: runs folder not found")
     # hidden folders (.hydra, the DVC launcher's unfinished .inprogress/ runs) hold no finished run
+    # <results>/runs/sphere_map/ holds the sphere-map comparison's runs (SPHERE_MAP_RUNS), reported on their own
     paths = sorted(p for p in root.rglob("metrics.json")
                    if not any(part.startswith(".") or part == "dvclive" for part in p.relative_to(root).parts)
+                   and p.relative_to(root).parts[0] != SPHERE_MAP_RUNS.name
                    and not any((q / "multirun.yaml").is_file() for q in p.parents if q == root or root in q.parents))
     found = []
     for path in paths:

@@ -457,3 +457,10 @@ def test_publish_metrics_publishes_the_qualitative_input(tmp_path, monkeypatch):
             ["metrics.json", "seed3/metrics.json", "seed3/qualitative.npz", "seed5/metrics.json"]
             if task == "super_resolution" else ["metrics.json", "seed3/metrics.json", "seed5/metrics.json"])
     assert (tmp_path / "results/runs/super_resolution/synth_face/sis_local/seed3/qualitative.npz").read_bytes() == b"npz of seed3"
+    single = tmp_path / "runs" / "single"                   # one seed: metrics, timing and qualitative beside each other
+    single.mkdir()
+    for name in ("metrics.json", "timing.json", "qualitative.npz"):
+        (single / name).write_text(json.dumps({k: v for k, v in metrics.items() if k != "seeds"}) if name == "metrics.json" else name)
+    monkeypatch.setattr(launch, "run_dir", lambda item, cfg: single)
+    dst = launch.publish_metrics({"task": "super_resolution", "dataset": "synth_body", "method": "bci"}, None)
+    assert sorted(p.name for p in dst.parent.iterdir()) == ["metrics.json", "qualitative.npz", "timing.json"]

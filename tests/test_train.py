@@ -237,3 +237,8 @@ def test_published_runs_keep_their_learning_curves(tmp_path):
     (pub / "val_l2_mm.tsv").write_text("timestamp\tstep\tval_l2_mm\n0\t1\t9.0\n")
     assert read_curve(run_dir) == [(1, 3.5), (2, 2.5)]
     assert published_curve_dir(tmp_path / "elsewhere") is None
+    single = tmp_path / "results" / "runs" / "reconstruction" / "synth_face" / "lsa_small"   # seed folder in curves only
+    single.mkdir(parents=True)
+    (tmp_path / "results" / "curves" / "reconstruction" / "synth_face" / "lsa_small" / "seed2").mkdir(parents=True)
+    shutil.copy(live / "val_l2_mm.tsv", tmp_path / "results/curves/reconstruction/synth_face/lsa_small/seed2/val_l2_mm.tsv")
+    assert read_curve(single) == [(1, 3.5), (2, 2.5)]

@@ -408,12 +408,16 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
             if f.is_file():
                 with atomic_path(dst.parent / f"seed{s}" / name) as tmp:
                     tmp.write_bytes(f.read_bytes())
-    # the qualitative figure's input (super-resolution, test mesh 0; the first seed's for a multi-seed
-    # run, ~0.1 MB), so the report's figure regenerates from results/ alone as its tables do
-    rel = Path(f"seed{seeds[0]}") / "qualitative.npz" if seeds else Path("qualitative.npz")
-    if item["task"] == "super_resolution" and (src.parent / rel).is_file():
-        with atomic_path(dst.parent / rel) as tmp:
-            tmp.write_bytes((src.parent / rel).read_bytes())
+    # a single-seed run: its timing.json (the time columns' repeats and device); and the qualitative
+    # figure's input (super-resolution, test mesh 0; the first seed's for a multi-seed run, ~0.1 MB),
+    # so the report's figures and time columns regenerate from results/ alone as its L2 columns do
+    extra = [] if seeds else [Path("timing.json")]
+    if item["task"] == "super_resolution":
+        extra.append(Path(f"seed{seeds[0]}") / "qualitative.npz" if seeds else Path("qualitative.npz"))
+    for rel in extra:
+        if (src.parent / rel).is_file():
+            with atomic_path(dst.parent / rel) as tmp:
+                tmp.write_bytes((src.parent / rel).read_bytes())
     with atomic_path(dst) as tmp:
         tmp.write_bytes(src.read_bytes())
     return dst
