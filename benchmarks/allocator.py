@@ -43,12 +43,12 @@ def tuned_env(env: dict[str, str] | None = None) -> dict[str, str] | None:
     env = dict(os.environ if env is None else env)
     if env.get(OPT_OUT_ENV, "").lower() == "system" or not _is_glibc():
         return None
-    given = [kv for kv in env.get("GLIBC_TUNABLES", "").split(":") if kv]
-    names = {k for k, _ in _entries(env.get("GLIBC_TUNABLES", ""))}
+    given = env.get("GLIBC_TUNABLES", "")
+    names = {k for k, _ in _entries(given)}
     missing = [f"{k}={v}" for k, v in TUNABLES.items() if k not in names]
     if not missing:
         return None
-    env["GLIBC_TUNABLES"] = ":".join(given + missing)
+    env["GLIBC_TUNABLES"] = ":".join([kv for kv in given.split(":") if kv] + missing)
     return env
 
 

@@ -399,19 +399,12 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
     if absent:
         raise UserError(f"{src}: missing field(s) {', '.join(absent)}")
     dst = results_dir(cfg) / "runs" / item["task"] / item["dataset"] / item["method"] / "metrics.json"
-    # a multi-seed run: each seed's metrics.json and timing.json too (the paired comparisons nest
-    # their bootstrap over seeds), so the report regenerates from results/ alone
+    # beside metrics.json, what the report needs to regenerate from results/ alone: a multi-seed run's
+    # per-seed metrics.json and timing.json (the paired comparisons nest their bootstrap over seeds), a
+    # single-seed run's timing.json (the time columns' repeats and device), and for super-resolution
+    # the qualitative figure's input (test mesh 0; the first seed's for a multi-seed run, ~0.1 MB)
     seeds = [int(s) for s in metrics.get("seeds") or ()]
-    for s in seeds:
-        for name in ("metrics.json", "timing.json"):
-            f = src.parent / f"seed{s}" / name
-            if f.is_file():
-                with atomic_path(dst.parent / f"seed{s}" / name) as tmp:
-                    tmp.write_bytes(f.read_bytes())
-    # a single-seed run: its timing.json (the time columns' repeats and device); and the qualitative
-    # figure's input (super-resolution, test mesh 0; the first seed's for a multi-seed run, ~0.1 MB),
-    # so the report's figures and time columns regenerate from results/ alone as its L2 columns do
-    extra = [] if seeds else [Path("timing.json")]
+    extra = [Path(f"seed{s}") / name for s in seeds for name in ("metrics.json", "timing.json")] or [Path("timing.json")]
     if item["task"] == "super_resolution":
         extra.append(Path(f"seed{seeds[0]}") / "qualitative.npz" if seeds else Path("qualitative.npz"))
     for rel in extra:
