@@ -22,6 +22,7 @@ train:
   device: auto
   deterministic: true
   threads: null
+  seed_workers: 1
   steps_per_epoch: null
   max_steps: null
   stop_after_epoch: null

@@ -33,6 +33,7 @@ VOLATILE_KEYS = (
     "train.progress",
     "train.stop_after_epoch",
     "train.threads",
+    "train.seed_workers",
     "paths",
 )
 

@@ -144,8 +144,10 @@ def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData) -> N
 # ------------------------------------------------------------------------------- training
 
 
-def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
-    """Train (unless the method has nothing to train), evaluate, write metrics.json; return metrics."""
+def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evaluate: bool = True) -> dict:
+    """Train (unless the method has nothing to train), evaluate, write metrics.json; return metrics.
+    ``evaluate=False`` stops after training (checkpoints written): a parallel seed worker does that,
+    and the evaluation, inference timing included, runs afterwards alone (``train_seeds``)."""
     if cfg.get("seeds"):
         return train_seeds(cfg, data, build_method)
     out = out_dir(cfg)
@@ -156,6 +158,8 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
     save_hydra_files(cfg, out)
     device, data, model, ctx = setup_run(cfg, out, data, build_method)
     if not is_trainable(model):
+        if not evaluate:
+            return {"trained_epochs": 0}
         _write_run_json(out, cfg, "running", data)     # trainable: _fit writes it once a checkpoint to resume is read
 
     info: dict[str, Any] = {}
@@ -164,6 +168,8 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None) -> di
         info = _fit(model, data, cfg, device, out)
         if info.get("stopped"):
             return {"stopped_after_epoch": info["epochs_done"]}
+        if not evaluate:
+            return {"trained_epochs": info["epochs_done"]}
         which = str(cfg.eval.get("checkpoint", "best"))
         path = out / "checkpoints" / f"{which}.pt"
         if path.is_file():
@@ -299,15 +305,64 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
 # ------------------------------------------------------------------------------- multi-seed
 
 
+def seed_config(cfg: DictConfig, seed: int, out: Path) -> DictConfig:
+    """The single-seed run of a multi-seed config: ``seed``, no ``seeds``, folder ``<out>/seed<k>``."""
+    sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
+    sub.seed, sub.seeds, sub.out_dir = seed, None, str(out / f"seed{seed}")
+    return sub
+
+
+def _train_only(container: dict) -> dict:
+    """A parallel seed worker (a fresh process): train one seed, leave the evaluation to the parent."""
+    logging.basicConfig(level=logging.WARNING)
+    return train(OmegaConf.create(container), evaluate=False)
+
+
+def train_seeds_in_parallel(cfg: DictConfig, seeds: list[int], out: Path, workers: int) -> dict | None:
+    """Train the seeds in ``workers`` processes of ``threads // workers`` threads each (``train.seed_workers``).
+
+    Why: on a few CPU cores a small model's step does not use two threads well; two 1-thread
+    processes train ~1.4× as many epochs per second as one 2-thread process (measured on 2 AMD EPYC
+    cores, LSA-small synth_body study size: 2 runs in 37 s against 2 × 25.8 s; 3 runs in 58.7 s
+    against 3 × 25.8 s). Each seed is still one deterministic run (seeded, fixed thread count);
+    it differs in the last bits from a run with another thread count, as any run does. Training
+    only: the caller then evaluates every seed alone, so the inference timing sees a quiet machine.
+    Returns ``{"stopped_after_epoch": …}`` when a worker stopped early (train.stop_after_epoch).
+    """
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    total = int(cfg.train.get("threads") or torch.get_num_threads())
+    per_worker = max(1, total // workers)
+    jobs = []
+    for s in seeds:
+        sub = seed_config(cfg, s, out)
+        sub.train.threads = per_worker
+        jobs.append(OmegaConf.to_container(sub, resolve=True))
+    log.info("training seeds %s in %d processes of %d thread(s) (train.seed_workers)", seeds, workers, per_worker)
+    # spawn: a fork of a process that has run torch can deadlock in its thread pools
+    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+        for m in pool.map(_train_only, jobs):
+            if "stopped_after_epoch" in m:
+                return m
+    return None
+
+
 def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
-    """One run per seed in ``<out>/seed<k>/``; metrics.json holds means and 95 % t-CIs."""
+    """One run per seed in ``<out>/seed<k>/``; metrics.json holds means and 95 % t-CIs.
+
+    ``train.seed_workers`` > 1 trains the seeds in parallel processes first (``train_seeds_in_parallel``);
+    the loop below then finds each seed trained (checkpoints/last.pt holds every epoch) and evaluates it."""
     out = out_dir(cfg)
     seeds = [int(s) for s in cfg.seeds]
+    workers = min(int(cfg.train.get("seed_workers") or 1), len(seeds))
+    if workers > 1 and build_method is None:    # a custom builder (tests, notebooks) stays in this process
+        stopped = train_seeds_in_parallel(cfg, seeds, out, workers)
+        if stopped:
+            return stopped
     per_seed = []
     for s in seeds:
-        sub = OmegaConf.create(OmegaConf.to_container(cfg, resolve=True))
-        sub.seed, sub.seeds, sub.out_dir = s, None, str(out / f"seed{s}")
-        m = train(sub, data, build_method)
+        m = train(seed_config(cfg, s, out), data, build_method)
         if "stopped_after_epoch" in m:
             return m
         per_seed.append(m)

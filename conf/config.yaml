@@ -44,6 +44,7 @@ train:
   device: auto            # auto = cuda if available else cpu
   deterministic: true
   threads: null           # torch.set_num_threads; null = torch default
+  seed_workers: 1         # with seeds=[…]: train that many seeds at once, in processes of threads // seed_workers threads
   steps_per_epoch: null   # cap on optimisation steps per epoch (test profile)
   max_steps: null         # cap on total optimisation steps (then evaluate)
   stop_after_epoch: null  # stop (without evaluating) after this epoch: simulates an interruption

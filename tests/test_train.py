@@ -242,3 +242,36 @@ def test_published_runs_keep_their_learning_curves(tmp_path):
     (tmp_path / "results" / "curves" / "reconstruction" / "synth_face" / "lsa_small" / "seed2").mkdir(parents=True)
     shutil.copy(live / "val_l2_mm.tsv", tmp_path / "results/curves/reconstruction/synth_face/lsa_small/seed2/val_l2_mm.tsv")
     assert read_curve(single) == [(1, 3.5), (2, 2.5)]
+
+
+def test_parallel_seed_workers_train_the_same_weights_as_one_thread_in_turn(tmp_path, caplog):
+    """train.seed_workers=2 trains the seeds in two 1-thread processes (threads 2 // 2), then evaluates
+    them here: the checkpoints and learning curves equal those of the seeds trained in turn with
+    one thread, and the evaluation gives the same per-mesh errors."""
+    from reliability_helpers import write_run_inputs
+
+    write_run_inputs(tmp_path / "data")
+    common = ["profile=test", f"paths.data={tmp_path / 'data'}", "method=lsa_small", "seeds=[2,3]"]
+    before = torch.get_num_threads()
+    caplog.set_level("INFO", logger="benchmarks")
+    try:
+        par = train(compose_cfg(common + ["train.threads=2", "train.seed_workers=2"], out_dir=tmp_path / "par"))
+        seq = train(compose_cfg(common + ["train.threads=1"], out_dir=tmp_path / "seq"))
+    finally:
+        torch.set_num_threads(before)
+    for s in (2, 3):
+        a = torch.load(tmp_path / "par" / f"seed{s}" / "checkpoints" / "best.pt", weights_only=False)
+        b = torch.load(tmp_path / "seq" / f"seed{s}" / "checkpoints" / "best.pt", weights_only=False)
+        assert a["epoch"] == b["epoch"] and a["fingerprint"] == b["fingerprint"]
+        for k in b["model"]:
+            assert torch.equal(a["model"][k], b["model"][k]), (s, k)
+        ha = torch.load(tmp_path / "par" / f"seed{s}" / "checkpoints" / "last.pt", weights_only=False)["state"]["history"]
+        hb = torch.load(tmp_path / "seq" / f"seed{s}" / "checkpoints" / "last.pt", weights_only=False)["state"]["history"]
+        assert [strip_s(h) for h in ha] == [strip_s(h) for h in hb]
+        ma = json.loads((tmp_path / "par" / f"seed{s}" / "metrics.json").read_text())
+        mb = json.loads((tmp_path / "seq" / f"seed{s}" / "metrics.json").read_text())
+        assert ma["epochs_trained"] == mb["epochs_trained"] == 2
+        assert ma["l2_mm_per_mesh"] == pytest.approx(mb["l2_mm_per_mesh"], rel=1e-5)
+    assert "training seeds [2, 3] in 2 processes of 1 thread(s)" in caplog.text
+    assert par["seeds"] == seq["seeds"] == [2, 3]
+    assert par["l2_mm_mean"] == pytest.approx(seq["l2_mm_mean"], rel=1e-5)

@@ -13,12 +13,18 @@
 #   synth_body is about the same size (1,250 vertices, 798 train meshes); its own run, nearly alone
 #   (medians of 60 epochs): sis 7.2, lsa_small 9.2, feastnet 14.9, tdeform 22.4, sis_local 18.9,
 #   sis_wo_fusion 10.8 → 83 s per epoch of all six; measured 5,903 s (98 min) in all.
-# Convergence at 20 epochs (results/study/paper, the 2 %-over-the-last-20 % rule): the super-
-#   resolution runs and FeaStNet converge in every seed; SIS (2.2-2.5 % in the last 4 epochs), LSA-small
-#   (1.9-2.8 %) and TDeform (1.1-2.8 %) do not in every seed; on synth_body only TDeform converges in
-#   every seed (a plateau), SIS in 1 of 3, LSA-small, FeaStNet and SIS local in none (2.2-6.1 %). 2 h on quiet cores allows at most ~29
-#   epochs ((7,200 s − 7 min) / 225 s), and 28 do not suffice for SIS: a 28-epoch run (same total
-#   decay) was at 1.90 mm val L2 at epoch 24 (20-epoch run: 2.42), still improving 0.7 % an epoch.
+# Convergence at 20 epochs, lr 1e-3 (the first study, results/study/*/README.md): most reconstruction runs
+#   and the body's super-resolution runs were still improving 2-6 % in the last 4 epochs; a 28-epoch SIS
+#   run was on course for ~3 %. Two changes followed, both measured on synth_body (seed 2, 20 epochs):
+#   - lr 3e-3 (same shape, same total decay): best validation L2 SIS 8.41 → 6.48 mm, LSA-small 6.10 →
+#     4.45, FeaStNet 15.26 → 8.27, SIS local (1,000 points) converged at 4.03 mm; no divergence, some
+#     epoch-to-epoch noise in LSA-small's epochs 6-10. Still improving 3-5 % in the last 4 epochs.
+#   - train.seed_workers: 3: the three seeds train at once in 1-thread processes (then each is
+#     evaluated alone, so the inference timing sees a quiet machine): 1.32× (LSA-small) to 1.43×
+#     (TDeform) the epochs per second of one 2-thread process, measured as 2-epoch / 1-epoch runs.
+#   → 250 s / ~1.38 ≈ 181 s per study epoch (3 seeds × six trained methods) on the body; 32 epochs
+#   ≈ 5,800 s of training + ~7 min of evaluation and stages ≈ 104 min (≤ 2 h with ~15 % for a
+#   shared machine).
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
@@ -27,9 +33,10 @@
 #   smallest quarter-step scale at which no hidden layer of any method is narrower than 8 channels
 #   (face LSA-small channels [70, 17, 17, 9]; at 0.25 it has a 5-channel layer): params.min_channels
 #   refuses a narrower one.
-# Schedule: the paper's schedule (lr ×0.98 a epoch for 200 epochs, 0.0176 in all) compressed into
-#   20 epochs: ×0.817 a epoch, the same total decay; the last 20 % of the epochs run at ≤ 4 % of the
-#   initial rate. Every method gets the same epochs, batch and schedule.
+# Schedule: the paper's total decay (lr ×0.98 a epoch for 200 epochs, 0.0176 in all) compressed into
+#   32 epochs: ×0.8814 a epoch from 3e-3 (3× the paper's rate: ~1,600 steps here against the paper's
+#   hundreds of thousands); the last 20 % of the epochs (7) run at ≤ 4.6 % of the initial rate. Every
+#   method gets the same epochs, batch and schedule.
 # Precision: fp32. bf16 is not native on the AVX2 EPYCs (37-57× slower there, results/perf.md), and
 #   a study committed from one machine must mean the same numbers on the next.
 profile_name: study
@@ -39,11 +46,12 @@ paths:
 dataset:
   size: small
 train:
-  epochs: 20
+  epochs: 32
   batch_size: 16
-  lr: 1.0e-3
-  lr_decay: 0.817
+  lr: 3.0e-3
+  lr_decay: 0.8814
   precision: fp32
+  seed_workers: 3
 params:
   budget_scale: 0.375
   min_channels: 8
