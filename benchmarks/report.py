@@ -31,7 +31,7 @@ import yaml
 from benchmarks import plots, tables
 from benchmarks.tables import Run
 from data_pipelines.errors import UserError, report_user_errors
-from data_pipelines.mesh_io import atomic_path, read_json
+from data_pipelines.mesh_io import atomic_path, read_json, staged_files
 
 MATRIX_FILE = Path(__file__).resolve().parent / "stages" / "matrix.yaml"
 #: Row order of the tables (presentation only; runs of other datasets / methods follow, sorted).
@@ -465,13 +465,24 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
            strict: bool = True, sweeps_root: Path | None = None, profile: str | None = None,
            compare=None) -> list[Path]:
     """Write every results/ file from the runs found under ``runs_root`` (``discover_runs``; one
-    profile: ``profile`` or the only one there); returns the paths written. Every check that can
-    fail runs before the first file is written."""
-    runs_root, out_root = Path(runs_root), Path(out_root)
+    profile: ``profile`` or the only one there); returns the paths written. All or nothing: the
+    files are made in a staging folder and moved into ``out_root`` once every one of them is made,
+    so an error (bad input, a failing plot) leaves the previous results as they were."""
+    out_root = Path(out_root)
+    with staged_files(out_root) as stage:
+        written = _write_report(Path(runs_root), out_root, stage, data_root=data_root, size=size, strict=strict,
+                                sweeps_root=sweeps_root, profile=profile, compare=compare)
+        written = [out_root / Path(p).relative_to(stage) for p in written]
+    return written
+
+
+def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, size, strict, sweeps_root, profile,
+                  compare) -> list[Path]:
+    """``report``'s work: reads the committed comparison runs under ``out_root``, writes under ``stage``."""
     records = select_runs(discover_runs(runs_root), runs_root, profile)
     datasets = _ordered({r.dataset for r in records}, DATASET_ORDER)
     sizes = {ds: sorted({r.size for r in records if r.dataset == ds}) for ds in datasets}
-    tab, fig = out_root / "tables", out_root / "plots"
+    tab, fig = stage / "tables", stage / "plots"
     written: list[Path] = []
 
     recon = collect_runs(records, RECONSTRUCTION, datasets, strict)
@@ -498,7 +509,7 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
     from benchmarks import plots_compare
     from benchmarks.comparisons import CompareConfig
 
-    more, comp = report_comparisons([*recon, *sr], out_root, compare or CompareConfig())
+    more, comp = report_comparisons([*recon, *sr], stage, compare or CompareConfig())
     written += more
     written += plots_compare.plot_paired(comp, "sis_local", ["bci"], fig / "super_resolution",
                                          "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
@@ -554,8 +565,8 @@ def report(runs_root: Path, out_root: Path, *, data_root: Path | None = None, si
             written += plots.plot_spherical(items, fig / "spherical")
             written += tables.write_quality(tables.quality_frame(quality), tab)
     if sweeps_root is not None:
-        written += report_sweeps(sweeps_root, out_root)
-    written.append(write_readme(out_root, data_root is not None))
+        written += report_sweeps(sweeps_root, stage)
+    written.append(write_readme(stage, sphere_map_sentence(out_root)))
     return written
 
 
@@ -628,10 +639,11 @@ def sphere_map_sentence(out_root: Path) -> str:
             "(rows `sphere-map comparison` in `tables/per_part.md`; `sh benchmarks/studies/sphere_map.sh`).\n\n")
 
 
-def write_readme(out_root: Path, with_data: bool) -> Path:
+def write_readme(out_root: Path, sphere_map: str = "") -> Path:
+    """``<out_root>/README.md``: the file table, with ``sphere_map`` (``sphere_map_sentence``) before its last paragraph."""
     path = Path(out_root) / "README.md"
     with atomic_path(path) as tmp:
-        tmp.write_text(README.replace("{sphere_map}", sphere_map_sentence(out_root)), encoding="utf-8")
+        tmp.write_text(README.replace("{sphere_map}", sphere_map), encoding="utf-8")
     return path
 
 

@@ -155,6 +155,31 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
         raise
 
 
+@contextlib.contextmanager
+def staged_files(root: str | os.PathLike) -> Iterator[Path]:
+    """Write files under a temporary sibling folder, then move each into place under ``root``.
+
+    For outputs that share ``root`` with files they do not own (a report writes some of the files
+    of ``results/``, beside the runs' metrics): unlike ``atomic_dir`` it replaces only the files made
+    in the folder. On any exception nothing under ``root`` has changed and the folder is removed.
+    """
+    root = Path(root)
+    if root.exists() and not (root.is_dir() and os.access(root, os.W_OK)):
+        raise UserError(f"{root}: output folder is not a writable folder")
+    root.parent.mkdir(parents=True, exist_ok=True)    # root itself only once there is something to move
+    stage = Path(tempfile.mkdtemp(prefix=f".{root.name}.", suffix=".tmp", dir=root.parent))
+    try:
+        yield stage
+        mode = 0o666 & ~_umask()
+        for f in sorted(p for p in stage.rglob("*") if p.is_file()):
+            dest = root / f.relative_to(stage)
+            dest.parent.mkdir(parents=True, exist_ok=True)
+            os.chmod(f, mode)
+            os.replace(f, dest)
+    finally:
+        shutil.rmtree(stage, ignore_errors=True)
+
+
 def _umask() -> int:
     mask = os.umask(0)
     os.umask(mask)

@@ -128,6 +128,28 @@ def test_report_writes_every_file(full_report):
     assert not list(res.rglob("*.tmp")), "temporary files left behind"
 
 
+def test_a_late_failure_leaves_the_previous_results_as_they_were(tmp_path, monkeypatch):
+    """All or nothing: a report that fails after the tables are made (here the spherical figure, one
+    of the last files) changes no file of the previous results and leaves no staging folder."""
+    make_fake_runs(tmp_path / "runs", tmp_path / "data")
+    res = tmp_path / "results"
+    rep.report(tmp_path / "runs", res, data_root=tmp_path / "data", size="small")
+    before = {p: p.read_bytes() for p in res.rglob("*") if p.is_file()}
+    path = fake_run_dir(tmp_path / "runs", "reconstruction", "synth_face", "sis") / "metrics.json"
+    m = json.loads(path.read_text())
+    m["l2_mm_mean"] += 1.0                         # the next table1 would differ
+    path.write_text(json.dumps(m))
+
+    def broken(*a, **k):
+        raise UserError("spherical figure: simulated failure")
+
+    monkeypatch.setattr(rep.plots, "plot_spherical", broken)
+    with pytest.raises(UserError, match="simulated failure"):
+        rep.report(tmp_path / "runs", res, data_root=tmp_path / "data", size="small")
+    assert {p: p.read_bytes() for p in res.rglob("*") if p.is_file()} == before
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["data", "results", "runs"]
+
+
 def test_quality_table(full_report):
     root, _ = full_report
     df = pd.read_csv(root / "results/tables/parameterization_quality.csv")
