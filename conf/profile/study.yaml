@@ -25,6 +25,12 @@
 #   → 250 s / ~1.38 ≈ 181 s per study epoch (3 seeds × six trained methods) on the body; 32 epochs
 #   ≈ 5,800 s of training + ~7 min of evaluation and stages ≈ 104 min (≤ 2 h with ~15 % for a
 #   shared machine).
+# Measured with this profile (synth_body, paper variant, `sh benchmarks/studies/study.sh paper synth_body`):
+#   5,546 s in all; medians per epoch with the 3 seeds at once: sis 13.2, lsa_small 22.1, feastnet 25.8,
+#   tdeform 43.1, sis_local 30.9, sis_wo_fusion 20.8 → 156 s per study epoch (1.6× the first profile's
+#   250 s). Test L2 fell 36-71 % against 20 epochs at 1e-3; both super-resolution models converge in
+#   every seed, the reconstruction methods still improve 3-7 % over their last 7 epochs (not converged:
+#   results/study/README.md). 2 h would allow ~43 epochs at 156 s; not yet tried.
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
