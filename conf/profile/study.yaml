@@ -31,7 +31,8 @@
 #   250 s). Test L2 fell 36-71 % against 20 epochs at 1e-3; both super-resolution models converge in
 #   every seed, the reconstruction methods still improve 3-7 % over their last 7 epochs (not converged:
 #   results/study/README.md). 2 h would allow ~43 epochs at 156 s; a 43-epoch probe (seed 2, same lr and
-#   total decay) left SIS still improving 3.0 % and LSA-small 6.8 % over their last 9 epochs: not enough.
+#   total decay) left SIS still improving 3.0 %, LSA-small 6.8 % and FeaStNet 3.4 % over their last 9
+#   epochs: not enough.
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
