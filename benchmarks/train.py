@@ -314,7 +314,7 @@ def seed_config(cfg: DictConfig, seed: int, out: Path) -> DictConfig:
 
 def _train_only(container: dict) -> dict:
     """A parallel seed worker (a fresh process): train one seed, leave the evaluation to the parent."""
-    logging.basicConfig(level=logging.WARNING)
+    logging.basicConfig()    # a stderr handler: the seed's INFO log (attach_log_file) reaches the stage's output too
     return train(OmegaConf.create(container), evaluate=False)
 
 
@@ -334,11 +334,9 @@ def train_seeds_in_parallel(cfg: DictConfig, seeds: list[int], out: Path, worker
 
     total = int(cfg.train.get("threads") or torch.get_num_threads())
     per_worker = max(1, total // workers)
-    jobs = []
-    for s in seeds:
-        sub = seed_config(cfg, s, out)
-        sub.train.threads = per_worker
-        jobs.append(OmegaConf.to_container(sub, resolve=True))
+    jobs = [OmegaConf.to_container(seed_config(cfg, s, out), resolve=True) for s in seeds]
+    for job in jobs:
+        job["train"]["threads"] = per_worker
     log.info("training seeds %s in %d processes of %d thread(s) (train.seed_workers)", seeds, workers, per_worker)
     # spawn: a fork of a process that has run torch can deadlock in its thread pools
     with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
