@@ -818,6 +818,17 @@ OPTIMISATION_NOTES = [
     "at full size), FeaStNet 15.1 / 15.3 s → 5.8 / 5.8 s; inference batches 4.2 / 4.0 s → 1.6 / 1.6 s (LSA-small), "
     "4.6 / 5.3 s → 2.1 / 1.8 s (FeaStNet). 1 thread, batch 8, median of alternating processes: SIS step "
     "1.20 → 1.02 s CPU time (−15 %, noisier). Cost: a process keeps its peak heap until it exits.",
+    "12. **MLP layers' backward multiplies by a contiguous Wᵀ** (`methods.blocks.mlp.baddbmm`, a custom "
+    "autograd Function on the fp32 path; bit-identical gradients — tests/test_methods_blocks.py). Where the "
+    "TDeform step's time goes (batch 8, 1 thread, CPU time per op, tunables of 11; torch.profiler's per-op "
+    "times under load proved unreliable, so each op was timed alone): GEMMs ≈ 81 % (forward 92 ms, "
+    "grad-weights 78 ms, grad-input 103 ms per 40,184 × 264 × 264 product), GELU forward + backward ≈ 10 % "
+    "(11 + 18 ms a layer), bias copies and bias-gradient sums ≈ 4 %, the encoder, broadcast adds, loss and "
+    "Adam the rest. The grad-input product is autograd's `bmm` with a transposed-view Wᵀ, which runs 12 % "
+    "slower than with a contiguous one (103.1 → 91.5 ms, same bits). TDeform decoder forward + backward, "
+    "alternating in one process, 1 thread, loaded machine: 1.473 → 1.449 s and 1.437 → 1.402 s (−2 %). "
+    "**Rejected**: the biases as the weight row of a constant padding unit (removes `baddbmm`'s copy of the "
+    "broadcast bias and the bias-gradient sum): no gain (1.602 s vs 1.576 s for 12 alone) and other round-off.",
     "",
 ]
 

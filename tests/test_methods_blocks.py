@@ -193,3 +193,41 @@ def test_grouped_mlp_fast_path_equals_plain_layers_on_fixed_weights(width, activ
     torch.testing.assert_close(out, ref, rtol=1e-5, atol=1e-6)
     for a, b in zip([p.grad for p in m.parameters()], g_ref):
         torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5)
+
+
+@pytest.mark.parametrize("acc_shape", [(3, 1, 13), (3, 40, 13)])
+@pytest.mark.parametrize("groups", [1, 3])
+def test_baddbmm_backward_is_bit_identical_to_autograds(acc_shape, groups):
+    """methods.blocks.mlp.baddbmm's backward (contiguous wᵀ) gives autograd's gradients bit for bit,
+    for a broadcast bias and a full-size accumulator (the skip term)."""
+    from methods.blocks import mlp as mlp_mod
+
+    acc_shape = (groups, *acc_shape[1:])
+    g = torch.Generator().manual_seed(groups)
+    leaves = [torch.randn(*s, generator=g, requires_grad=True) for s in (acc_shape, (groups, 40, 261), (groups, 261, 13))]
+    grad = torch.randn(groups, 40, 13, generator=g)
+    grads = []
+    for fn in (torch.baddbmm, mlp_mod.baddbmm):
+        out = fn(*leaves)
+        assert fn is torch.baddbmm or out.grad_fn.name().endswith("_BaddbmmBackward")
+        grads.append(torch.autograd.grad(out, leaves, grad))
+        assert torch.equal(out, torch.baddbmm(*leaves))
+    for a, b in zip(*grads):
+        assert torch.equal(a, b)
+
+
+def test_grouped_mlp_gradients_unchanged_by_the_baddbmm_backward(monkeypatch):
+    """A whole TDeform-shaped MLP (width 261, padded): parameter gradients bit-identical with the
+    plain autograd baddbmm."""
+    from methods.blocks import mlp as mlp_mod
+
+    torch.manual_seed(3)
+    m = GroupedMLP(1, 67, 6, 261, 3)
+    pieces = [torch.randn(1, 1, 200, 3), torch.randn(1, 4, 1, 64)]
+    m(pieces).square().sum().backward()
+    fast = [p.grad.clone() for p in m.parameters()]
+    m.zero_grad()
+    monkeypatch.setattr(mlp_mod, "baddbmm", torch.baddbmm)
+    m(pieces).square().sum().backward()
+    for a, p in zip(fast, m.parameters()):
+        assert torch.equal(a, p.grad)

@@ -32,6 +32,37 @@ PAD = 8   # hidden widths are padded to a multiple of this inside forward (see a
 ACTIVATIONS = {"gelu": F.gelu, "relu": F.relu, "elu": F.elu, "identity": lambda x: x}
 
 
+class _Baddbmm(torch.autograd.Function):
+    """``torch.baddbmm(acc, h, w)`` whose backward multiplies by a *contiguous* wᵀ.
+
+    Autograd's own backward computes grad_h = grad @ wᵀ with wᵀ a transposed view, and CPU ``bmm``
+    runs that layout ~12 % slower than a contiguous one (results/perf.md, issue 12 item 12; a
+    W × W copy costs nothing beside an N × W × W product). The gradients are the same operations on
+    the same values — bit-identical to autograd's (tests/test_methods_blocks.py)."""
+
+    @staticmethod
+    def forward(ctx, acc: torch.Tensor, h: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+        ctx.save_for_backward(h, w)
+        ctx.acc_shape = acc.shape
+        return torch.baddbmm(acc, h, w)
+
+    @staticmethod
+    def backward(ctx, grad: torch.Tensor):
+        h, w = ctx.saved_tensors
+        g_acc = grad.sum_to_size(ctx.acc_shape) if ctx.needs_input_grad[0] else None
+        g_h = torch.bmm(grad, w.transpose(1, 2).contiguous()) if ctx.needs_input_grad[1] else None
+        g_w = torch.bmm(h.transpose(1, 2), grad) if ctx.needs_input_grad[2] else None
+        return g_acc, g_h, g_w
+
+
+def baddbmm(acc: torch.Tensor, h: torch.Tensor, w: torch.Tensor) -> torch.Tensor:
+    """acc + h @ w (batched); ``_Baddbmm``'s faster backward where autograd records it in fp32 —
+    under autocast the plain op, whose casts autocast inserts (a custom Function would bypass them)."""
+    if not torch.is_grad_enabled() or torch.is_autocast_enabled(h.device.type):
+        return torch.baddbmm(acc, h, w)
+    return _Baddbmm.apply(acc, h, w)
+
+
 def mlp_params(in_dim: int, depth: int, width: int, out_dim: int = 3) -> int:
     """Exact parameter count of one MLP with mid skip (D = ``depth`` hidden layers)."""
     fan_in = mlp_fan_ins(in_dim, depth, width)
@@ -122,9 +153,9 @@ class GroupedMLP(nn.Module):
             if layer == self.skip_layer:
                 skip = self._project(layer, pieces, h.dtype)        # includes this layer's bias
                 skip = torch.broadcast_to(skip, (self.groups, *lead, skip.shape[-1])).reshape(self.groups, n, -1)
-                h = torch.baddbmm(skip, h, self._w(layer)[:, self.in_dim:])
+                h = baddbmm(skip, h, self._w(layer)[:, self.in_dim:])
             else:
-                h = torch.baddbmm(self._b(layer), h, self._w(layer))
+                h = baddbmm(self._b(layer), h, self._w(layer))
         return h
 
     @staticmethod
