@@ -826,9 +826,21 @@ OPTIMISATION_NOTES = [
     "(11 + 18 ms a layer), bias copies and bias-gradient sums ≈ 4 %, the encoder, broadcast adds, loss and "
     "Adam the rest. The grad-input product is autograd's `bmm` with a transposed-view Wᵀ, which runs 12 % "
     "slower than with a contiguous one (103.1 → 91.5 ms, same bits). TDeform decoder forward + backward, "
-    "alternating in one process, 1 thread, loaded machine: 1.473 → 1.449 s and 1.437 → 1.402 s (−2 %). "
+    "alternating in one process, 1 thread, loaded machine: 1.473 → 1.449 s and 1.437 → 1.402 s (−2 %); "
+    "in this suite's whole batch-64 step, 2 threads, within noise: TDeform 8.24 samples/s before and after. "
+    "(Its `gemm_fraction` moved 0.69 → 0.92 between those two suite runs only because the ceiling measured "
+    "first moved 136.6 → 102.6 GFLOP/s; the GEMMs interleaved with the steps spanned 90–146 GFLOP/s in one "
+    "run. Compare `gemm_fraction_local` and `matmul_fraction_local`.) "
     "**Rejected**: the biases as the weight row of a constant padding unit (removes `baddbmm`'s copy of the "
     "broadcast bias and the bias-gradient sum): no gain (1.602 s vs 1.576 s for 12 alone) and other round-off.",
+    "13. **Decode chunks capped at 32 MiB of activations** (`methods.decode.CHUNK_BYTES_MAX`; the memory "
+    "limit still lowers them): a chunk sized only by the 2 GiB limit (134,892 points for SIS) makes every "
+    "layer's output a fresh `mmap` (glibc serves blocks above 32 MiB that way) that is page-faulted in and "
+    "out of cache. 2·10^5 random sphere points, one mesh, 2 threads, idle machine, alternating in one "
+    "process, glibc's default allocator (as `benchmarks.export_mesh`): SIS 99,971 → 139,384 points/s "
+    "(chunks 134,892 → 8,430 points, 1.40×), SIS local 56,205 → 108,193 (96,908 → 6,056 points, 1.93×); "
+    "caps of 8 and 16 MiB measured alike, 64 MiB slower (113,178 / 84,487). Same outputs (chunking is "
+    "exact per point; tests/test_decode.py).",
     "",
 ]
 

@@ -6,7 +6,8 @@ slices of the query points, concatenated along the point axis. Per-point decoder
 TDeform) compute each query point independently of the others, so the result equals one unchunked
 call up to round-off; the peak memory is that of one chunk. The chunk length is chosen from an
 estimate of the decoder's activation bytes per query point (``bytes_per_query_point``) so that a
-chunk's activations stay within ``CHUNK_SHARE`` of ``memory_gib``.
+chunk's activations stay within ``CHUNK_SHARE`` of ``memory_gib`` and within ``CHUNK_BYTES_MAX``
+(larger chunks are slower, not faster: ``chunk_length``).
 
 Query dicts are those of ``TemplateContext.query_from_sphere`` / ``query_from_faces``: per-point
 tensors with the point axis first; ``tri``/``bary`` (and the same fields of a located ``sr``
@@ -23,6 +24,7 @@ from data_pipelines.errors import UserError
 
 DEFAULT_MEMORY_GIB = 2.0
 CHUNK_SHARE = 0.25          # of the memory limit, for one chunk's activations (model, code, outputs: the rest)
+CHUNK_BYTES_MAX = 32 * 2**20   # a chunk's activations at most this (speed; see chunk_length)
 POINT_AXIS_SECOND = ("tri", "bary")
 
 
@@ -88,7 +90,14 @@ def bytes_per_query_point(model, batch_size: int = 1) -> int:
 
 
 def chunk_length(model, batch_size: int, memory_gib: float = DEFAULT_MEMORY_GIB) -> int:
-    return max(1, int(CHUNK_SHARE * memory_gib * 2**30 // bytes_per_query_point(model, batch_size)))
+    """Query points per decode call: the memory limit's share (``CHUNK_SHARE``), and at most
+    ``CHUNK_BYTES_MAX`` of activations — past that, every layer's output is a fresh ``mmap`` that
+    the decode page-faults in again (glibc serves blocks above 32 MiB that way) and that falls out of
+    cache. Measured (2·10^5 points, 2 threads, AMD EPYC, glibc's default allocator; results/perf.md
+    item 13): SIS 1.40× and SIS local 1.93× the points per second of memory-limited chunks
+    (134,892 / 96,908 points); caps of 8–32 MiB were alike, 64 MiB already slower."""
+    per = bytes_per_query_point(model, batch_size)
+    return max(1, min(int(CHUNK_SHARE * memory_gib * 2**30 // per), CHUNK_BYTES_MAX // per))
 
 
 def slice_query(query: dict, a: int, b: int) -> dict:

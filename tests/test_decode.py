@@ -9,7 +9,7 @@ from bench_helpers import compose_cfg
 from benchmarks.batches import BatchMaker
 from benchmarks.evaluate import build_model
 from data_pipelines.errors import UserError
-from methods.decode import bytes_per_query_point, chunk_length, decode_chunked, random_sphere_query
+from methods.decode import CHUNK_BYTES_MAX, bytes_per_query_point, chunk_length, decode_chunked, random_sphere_query
 from reliability_helpers import face_run_data, one_thread  # noqa: F401
 
 pytestmark = pytest.mark.usefixtures("one_thread")
@@ -61,7 +61,10 @@ def test_auto_chunk_follows_the_memory_limit(data):
     model, code, q = _code_and_query(data, "sis", 500)
     per = bytes_per_query_point(model, 2)
     assert per > 4 * 2 * model.decoders[0].width
-    assert chunk_length(model, 2, memory_gib=1.0) == 2 * chunk_length(model, 2, memory_gib=0.5)
+    # below the speed cap the memory limit decides; above it, chunks stop growing (CHUNK_BYTES_MAX)
+    assert abs(chunk_length(model, 2, memory_gib=0.02) - 2 * chunk_length(model, 2, memory_gib=0.01)) <= 1
+    assert chunk_length(model, 2, memory_gib=64) == chunk_length(model, 2, memory_gib=2) == CHUNK_BYTES_MAX // per
+    assert chunk_length(model, 2, memory_gib=0.01) < CHUNK_BYTES_MAX // per
     with torch.no_grad():
         tiny = decode_chunked(model, code, q, memory_gib=200 * per / 0.25 / 2**30)   # → chunks of ~200 points
         torch.testing.assert_close(tiny, decode_chunked(model, code, q, chunk=0), rtol=1e-5, atol=1e-6)
