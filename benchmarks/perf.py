@@ -76,21 +76,30 @@ def log(msg: str) -> None:
 # ------------------------------------------------------------------------------------ gemm
 
 
+def synchronize(device: torch.device | str = "cpu") -> None:
+    """Wait for the device's queued kernels (CUDA launches are asynchronous; a no-op on CPU)."""
+    dev = torch.device(device)
+    if dev.type == "cuda":
+        torch.cuda.synchronize(dev)
+
+
 def gemm_gflops(rows: int = 64 * 5023, k: int = 256, n: int = 256, dtype: torch.dtype = torch.float32,
-                repeats: int = 5, warmup: int = 1, seed: int = 0) -> float:
-    """Median GFLOP/s of ``(rows × k) @ (k × n)`` (2·rows·k·n flops per product)."""
+                repeats: int = 5, warmup: int = 1, seed: int = 0, device: torch.device | str = "cpu") -> float:
+    """Median GFLOP/s of ``(rows × k) @ (k × n)`` (2·rows·k·n flops per product) on ``device``."""
     g = torch.Generator().manual_seed(seed)
-    a = torch.randn(rows, k, generator=g).to(dtype)
-    b = torch.randn(k, n, generator=g).to(dtype)
+    a = torch.randn(rows, k, generator=g).to(device=device, dtype=dtype)
+    b = torch.randn(k, n, generator=g).to(device=device, dtype=dtype)
     # zeros, not empty: the product's first write into untouched pages would time page faults, not the GEMM
     # (measured, glibc defaults, 1 thread: first product into a fresh `empty` buffer +38 %)
-    out = torch.zeros(rows, n, dtype=dtype)
+    out = torch.zeros(rows, n, dtype=dtype, device=device)
     for _ in range(warmup):
         torch.matmul(a, b, out=out)
     times = []
     for _ in range(repeats):
+        synchronize(device)
         t0 = time.perf_counter()
         torch.matmul(a, b, out=out)
+        synchronize(device)
         times.append(time.perf_counter() - t0)
     return 2.0 * rows * k * n / statistics.median(times) / 1e9
 
@@ -172,15 +181,18 @@ def query_points(model, batch: dict) -> int:
 def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps: int = 2,
                    infer_batches: int = 2, precisions: Sequence[str] = ("fp32", "bf16"), n_test: int | None = None,
                    gemm_ref: float | None = None, warmup_batch: int = 8, seed: int = 0,
-                   local_gemm: bool = True, gemm_ref_bf16: float | None = None) -> dict[str, Any]:
-    """Training-step and inference throughput of one method (see the module docstring)."""
+                   local_gemm: bool = True, gemm_ref_bf16: float | None = None,
+                   device: torch.device | str = "cpu") -> dict[str, Any]:
+    """Training-step and inference throughput of one method (see the module docstring), on ``device``
+    (every timed interval ends with a device synchronisation, so CUDA's asynchronous launches are
+    counted; benchmarks.perf_gpu)."""
     from benchmarks.batches import BatchMaker, actual_points
     from benchmarks.evaluate import build_model, param_counts
     from benchmarks.fastpath import check_precision, forward_loss
     from benchmarks.train import make_loss, param_groups
 
     precisions = [check_precision(p) for p in precisions]
-    device = torch.device("cpu")
+    device = torch.device(device)
     torch.manual_seed(seed)
     model, _ = build_model(cfg, data)
     model = model.to(device)
@@ -224,10 +236,12 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
     times: dict[str, list[float]] = {p: [] for p in precisions}
     for _ in range(train_steps):            # interleaved: every precision sees the same machine load
         if local_gemm:                      # … and so does the GEMM reference (one product per round)
-            local.append(gemm_gflops(gemm_rows, repeats=1, warmup=0 if local else 1))
+            local.append(gemm_gflops(gemm_rows, repeats=1, warmup=0 if local else 1, device=device))
         for p in precisions:
+            synchronize(device)
             t0 = time.perf_counter()
             step(big, p)
+            synchronize(device)
             times[p].append(time.perf_counter() - t0)
     if local:
         out["gemm_gflops_interleaved"] = [round(g, 2) for g in local]
@@ -266,8 +280,10 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
         model(small)
         inf = []
         for _ in range(infer_batches):
+            synchronize(device)
             t0 = time.perf_counter()
             model(big)
+            synchronize(device)
             inf.append(time.perf_counter() - t0)
     per_batch = _median(inf)
     out["inference_batch_s"] = [round(t, 4) for t in inf]
@@ -845,12 +861,14 @@ OPTIMISATION_NOTES = [
 ]
 
 
-def write_outputs(res: dict[str, Any], out_dir: Path) -> Path:
+def write_outputs(res: dict[str, Any], out_dir: Path, stem: str = "perf",
+                  render: Callable[[dict[str, Any]], str] | None = None) -> Path:
+    """``<stem>.json`` and ``<stem>.md`` (``render``, default this suite's tables) in ``out_dir``, atomically."""
     out_dir.mkdir(parents=True, exist_ok=True)
-    jpath = out_dir / "perf.json"
+    jpath = out_dir / f"{stem}.json"
     save_json(jpath, res)
-    with atomic_path(out_dir / "perf.md") as tmp:
-        tmp.write_text(render_markdown(res))
+    with atomic_path(out_dir / f"{stem}.md") as tmp:
+        tmp.write_text((render or render_markdown)(res))
     return jpath
 
 
