@@ -4,16 +4,28 @@
 # `dvc exp run -S profile=test -S train.device=DEVICE` for synth_face SIS (reconstruction) and SIS local
 # (super-resolution), data stages included; then every run of the test profile → RUNS_JSON (scalar metrics,
 # timing.json's inference block and precision), failing unless both runs are there. DVC's experiments
-# need git: a copy of the project without .git (the device's) becomes a throwaway repository first.
+# need git: a copy of the project without .git (the device's) becomes a throwaway repository first;
+# where git itself is missing, params.yaml is composed the same way and `dvc repro` runs without SCM.
 set -eu
 DEV=$1
 RUNS_JSON=$2
 PY=${PYTHON:-python3}
-if [ ! -d .git ]; then
-  git init -q && git add -A && git -c user.name=check -c user.email=check@localhost commit -qm "device copy"
+TARGETS="train_reconstruction@synth_face-sis train_super_resolution@synth_face-sis_local"
+if [ -d .git ] || command -v git >/dev/null; then
+  if [ ! -d .git ]; then
+    git init -q && git add -A && git -c user.name=check -c user.email=check@localhost commit -qm "device copy"
+  fi
+  # shellcheck disable=SC2086
+  "$PY" -m dvc exp run -S profile=test -S "train.device=$DEV" $TARGETS
+else
+  # no git on the machine: compose params.yaml as `exp run -S` would (DVC's own function), then repro
+  echo "pipeline.sh: no git here: dvc repro with core.no_scm and params.yaml composed by dvc.utils.hydra"
+  printf '[core]\n    no_scm = true\n' > .dvc/config.local
+  "$PY" -c "import sys, os; from dvc.utils.hydra import compose_and_dump
+compose_and_dump('params.yaml', os.path.abspath('conf'), None, 'config', '.', ['profile=test', 'train.device=' + sys.argv[1]])" "$DEV"
+  # shellcheck disable=SC2086
+  "$PY" -m dvc repro $TARGETS
 fi
-"$PY" -m dvc exp run -S profile=test -S "train.device=$DEV" \
-  train_reconstruction@synth_face-sis train_super_resolution@synth_face-sis_local
 "$PY" - "$RUNS_JSON" <<'PYEOF'
 import json, sys
 from pathlib import Path
