@@ -4,6 +4,9 @@
 #
 #   here, once:        sh benchmarks/gpu/wheels.sh                       # → .whl/ (git-ignored)
 #   on the GPU:        sh benchmarks/gpu/check.sh "$OUT"                 # carry .whl; ≈ 5-8 min on an H100
+#                      (the device tool: command `sh benchmarks/gpu/check.sh $OUT`, carry [".whl"],
+#                      timeout_s 560; the results come back as the 8 files below → commit perf_gpu.*
+#                      under results/, quote steps.txt and the pytest / pipeline logs in the closing note)
 #   dry run on a CPU:  PYTHON=.venv/bin/python sh benchmarks/gpu/check.sh /tmp/gpu-dry --cpu
 #
 # Steps, each under its own time limit, each logged, none stopping the next:
@@ -17,7 +20,7 @@
 #                data stages on; its runs' metrics and timing (device) are collected
 # Writes 8 files into OUT (the device tool brings back 8): steps.txt, env.txt, pytest.log, perf_gpu.log,
 # perf_gpu.json, perf_gpu.md, pipeline.log, pipeline_runs.json.
-# Limits (seconds) from the environment: PYTEST_S (150), PERF_S (300), PIPE_S (150).
+# Limits (seconds) from the environment: PYTEST_S (150), PERF_S (330), PIPE_S (150).
 set -u
 repo=$(cd "$(dirname "$0")/../.." && pwd)
 cd "$repo"
@@ -65,9 +68,9 @@ step pytest "${PYTEST_S:-150}" "$OUT/pytest.log" "$PY" -m pytest -q -m cuda -p n
 if [ "$DEV" = cpu ]; then
   PERF_ARGS="--device cpu --size tiny --steps 1 --infer-repeats 3 --infer-warmup 1 --gemm-repeats 2 --batch 4 --frames 16"
 else
-  PERF_ARGS="--device cuda"
+  PERF_ARGS="--device cuda --steps 5"
 fi
 # shellcheck disable=SC2086
-step perf_gpu "${PERF_S:-300}" "$OUT/perf_gpu.log" "$PY" -m benchmarks.perf_gpu $PERF_ARGS --out "$OUT"
+step perf_gpu "${PERF_S:-330}" "$OUT/perf_gpu.log" "$PY" -m benchmarks.perf_gpu $PERF_ARGS --out "$OUT"
 
 step pipeline "${PIPE_S:-150}" "$OUT/pipeline.log" sh benchmarks/gpu/pipeline.sh "$DEV" "$OUT/pipeline_runs.json"
