@@ -32,7 +32,14 @@
 #   every seed, the reconstruction methods still improve 3-7 % over their last 7 epochs (not converged:
 #   results/study/README.md). 2 h would allow ~43 epochs at 156 s; a 43-epoch probe (seed 2, same lr and
 #   total decay) left SIS still improving 3.0 %, LSA-small 6.8 % and FeaStNet 3.4 % over their last 9
-#   epochs: not enough.
+#   epochs: not enough. A batch-8 probe (2× the optimiser steps, 3,200; same lr 3e-3 and schedule; seed 2,
+#   `python -m benchmarks.train dataset=synth_body method=<m> task=reconstruction profile=study
+#   'seeds=[2]' train.threads=1 train.batch_size=8`, two runs at a time): test L2 SIS 8.32 → 7.43 mm,
+#   LSA-small 5.62 → 5.13, FeaStNet 11.39 → 9.90, TDeform 16.58 → 10.93 (−9 to −34 %, same ranking), but
+#   the improvement over the last 7 epochs stays 2.4 / 7.1 / 3.3 / 5.4 % (batch 16: 2.4 / 4.7 / 3.2 / 4.9):
+#   more steps lower the error, the tail's improvement follows the schedule, not the step count. Median
+#   epoch at batch 8 (1 thread, two runs on the 2 cores): sis 8.2, lsa_small 10.0, feastnet 14.8,
+#   tdeform 23.4 s. Not adopted (the committed study ran batch 16; a rerun is ~1.7 h per dataset).
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
