@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import platform
 import shutil
 import subprocess
@@ -209,6 +210,8 @@ def run(args) -> dict[str, Any]:
     t_start = time.perf_counter()
     if args.require_cuda and not torch.cuda.is_available():
         raise UserError(f"--device {args.device}: no CUDA device here (a dry run on a CPU: --device cpu)")
+    # what a training run (train.deterministic: true, the default) gives cuBLAS, set before its first call
+    os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     device = select_device(args.device)
     ensure_writable_dir(Path(args.out), "--out folder")       # before minutes of measuring, not after
     setups = start_setups(args)

@@ -23,6 +23,12 @@ from bench_helpers import compose_cfg, strip_s
 from reliability_helpers import face_run_data
 
 
+# cuBLAS reads its workspace configuration once, at its first call: set it before any test runs a CUDA
+# matmul, so that the deterministic-training test below gets deterministic cuBLAS (benchmarks.runtime
+# sets the same value, but only when a run starts)
+os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
+
+
 def _accelerator() -> torch.device | None:
     forced = os.environ.get("SISBENCH_ACCEL")
     if forced:
