@@ -167,8 +167,8 @@ def measure_dataset(dataset: str, args, device: torch.device, res: dict, write, 
         entry["methods"][m] = r
         try:
             cfg = perf.method_cfg(m, dataset, args.size, args.budget_scale)
-            set_determinism(bool(cfg.train.get("deterministic", True)), None)   # what a user's run gets
             r["deterministic"] = bool(cfg.train.get("deterministic", True))
+            set_determinism(r["deterministic"], None)                           # what a user's run gets
             if m in LEARNED:
                 B = int(args.batch or cfg.train.batch_size)
                 s = perf.measure_method(m, data, cfg, batch_size=B, train_steps=args.steps, infer_batches=1,
