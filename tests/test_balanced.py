@@ -122,3 +122,21 @@ def test_balanced_goal_on_every_synth_body_part(body_small):
         _check_flip_free(c.sphere, c.F)
     arms = [q for q in conformal.quality if q["name"].endswith("arm")]
     assert all(q["min_sphere_edge"] < 1e-4 for q in arms)       # what the conformal map does there
+
+
+def test_balanced_maps_a_whole_body_whose_conformal_map_crowds_to_1e_11(body_small):
+    """The whole synth_body template as one part (no labels): its conformal map squeezes the limbs to
+    sphere edges ~1e-11 and dets ~1e-21, where the plain triple product p·(x_j × x_l) errs by ~1e-16
+    and calls ~100 faces flipped that ``face_dets`` calls valid. The balanced map used to refuse that
+    start (ValueError) and, with its barrier on the plain product, to let faces flip; with one det
+    form throughout it reaches the goal with 0 flips."""
+    ds, _ = body_small
+    conf = spherical_map(ds.template_V, ds.F)
+    S = conf.sphere
+    plain = np.einsum("ij,ij->i", S[ds.F[:, 0]], np.cross(S[ds.F[:, 1]], S[ds.F[:, 2]]))
+    assert (face_dets(S, ds.F) > 0).all() and (plain <= 0).any()     # the case this guards
+    m = spherical_map(ds.template_V, ds.F, method="balanced")
+    b = m.info["balanced"]
+    assert b["start_min_sphere_edge"] < 1e-8 and b["goal_reached"]
+    assert b["min_sphere_edge"] >= 1e-3 and b["log_area_std"] <= 1.0
+    _check_flip_free(m.sphere, ds.F)
