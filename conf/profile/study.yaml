@@ -40,6 +40,16 @@
 #   more steps lower the error, the tail's improvement follows the schedule, not the step count. Median
 #   epoch at batch 8 (1 thread, two runs on the 2 cores): sis 8.2, lsa_small 10.0, feastnet 14.8,
 #   tdeform 23.4 s. Not adopted (the committed study ran batch 16; a rerun is ~1.7 h per dataset).
+#   A 120-epoch probe (3.75× the epochs, the same lr 3e-3 and total decay: lr_decay 0.96689; batch 16, seed
+#   2, 1 thread, two runs at a time; `python -m benchmarks.train dataset=synth_body profile=study seeds=null
+#   seed=2 train.threads=1 method=<m> task=reconstruction train.epochs=120 train.lr_decay=0.96689`):
+#   test L2 SIS 8.32 → 5.04 mm, LSA-small 5.62 → 3.29, FeaStNet 11.39 → 8.47, TDeform 16.58 → 6.52, and
+#   still improving 3.4 / 6.5 / 4.0 / 4.9 % over the last 24 epochs (the rule's window) — no closer to
+#   2 % than at 32 or 43 epochs: the window and the schedule grow with the run, so a curve that keeps
+#   falling like a power of the step count shows the same tail improvement at any length; only a curve
+#   that flattens (as the super-resolution ones do) meets the rule. Median epochs (1 thread, two at a
+#   time): sis 9.6, lsa_small 10.4, feastnet 16.6, tdeform 28.5 s → 120 epochs × 3 seeds of the four
+#   reconstruction methods alone ≈ 3.3 h of the 2 cores per dataset, and not converged.
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
