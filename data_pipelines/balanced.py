@@ -33,7 +33,7 @@ import time
 import numpy as np
 import scipy.sparse as sp
 
-from data_pipelines.spherical import _face_areas, face_dets   # spherical imports this module only inside functions
+from data_pipelines.spherical import _face_areas, face_dets, row_dets   # spherical imports this module only inside functions
 
 __all__ = ["balanced_map", "area_figures", "vertex_colouring"]
 
@@ -74,13 +74,6 @@ def vertex_colouring(F: np.ndarray, n: int) -> np.ndarray:
     return col
 
 
-def _half_det(p: np.ndarray, xj: np.ndarray, xl: np.ndarray) -> np.ndarray:
-    """½ det(p, x_j, x_l) per row, in spherical.face_dets' round-off-safe form: on a crowded conformal
-    map (sphere edges ~1e-11) the plain triple product p·(x_j × x_l) errs by ~1e-16 against dets of
-    ~1e-21, so the barrier below would let faces flip."""
-    return 0.5 * np.einsum("ij,ij->i", np.cross(xj - p, xl - p), (p + xj + xl) / 3.0)
-
-
 def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area_std: float = 1.0,
                  goal_min_edge: float = 1e-3, max_sweeps: int = 2000, check_every: int = 5):
     """Area-correct the flip-free sphere map ``S0`` of the closed mesh (V, F); see the module docstring.
@@ -98,13 +91,8 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
     n, nf = len(V), len(F)
     Fg = F[: int(mass_faces)] if np.isscalar(mass_faces) else (F if mass_faces is None else F[mass_faces])
 
-    def dets(Y):
-        # spherical's round-off-safe det: one definition of a flip for the start map, the barrier
-        # and the final check (the plain triple product calls faces of a crowded conformal map
-        # with det ~1e-21 flipped, and spherical_map calls them valid)
-        return face_dets(Y, F)
-
-    if not (np.isfinite(X).all() and (dets(X) > 0).all()):
+    # one definition of a flip (spherical.row_dets) for the start map, the barrier and the final check
+    if not (np.isfinite(X).all() and (face_dets(X, F) > 0).all()):
         raise ValueError("balanced_map: the start map must be finite and flip-free (det > 0 on every face)")
     std0, edge0 = area_figures(V, Fg, X)
     info = {"alpha": float(alpha), "goal_log_area_std": float(goal_log_area_std),
@@ -115,7 +103,7 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
         return std <= goal_log_area_std and edge >= goal_min_edge
 
     Am = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    t = Am / Am.sum() * (0.5 * dets(X).sum())        # target areas, total fixed at the start map's
+    t = Am / Am.sum() * (0.5 * face_dets(X, F).sum())        # target areas, total fixed at the start map's
     cot = _corner_cot(V, F)
     col = vertex_colouring(F, n)
     fi = np.repeat(np.arange(nf), 3)                  # one entry per (face, corner)
@@ -134,7 +122,7 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
         for verts, pos, v, j, l, tf, cj, cl in phases:
             xi, xj, xl = X[v], X[j], X[l]
             gf = 0.5 * np.cross(xj, xl)               # ∂a_f/∂p (a_f is affine in p)
-            a0 = _half_det(xi, xj, xl)                # = xi·gf, evaluated without its round-off
+            a0 = 0.5 * row_dets(xi, xj, xl)          # = xi·gf, evaluated without its round-off
             gf -= np.einsum("ij,ij->i", gf, xi)[:, None] * xi
             # local energy a + t²/a + α(D − a), D = ½ cot_j |p − x_l|² + ½ cot_l |p − x_j|² (+ const)
             dE = 1.0 - tf ** 2 / a0 ** 2 - alpha
@@ -159,7 +147,7 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
             def local(s):
                 du = (s[:, None] * u)[pos]
                 p = xi + du
-                a = _half_det(p, xj, xl)
+                a = 0.5 * row_dets(p, xj, xl)
                 D = 0.5 * cj * ((p - xl) ** 2).sum(1) + 0.5 * cl * ((p - xj) ** 2).sum(1)
                 safe = np.where(a > 0, a, 1.0)
                 e = np.where(a > 0, a + tf ** 2 / safe + alpha * (D - a), np.inf)
@@ -178,7 +166,7 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
         sweeps += 1
         if sweeps % check_every == 0 or sweeps == max_sweeps:
             std, edge = area_figures(V, Fg, X)
-    if not (dets(X) > 0).all():                       # cannot happen (barrier); never return a fold
+    if not (face_dets(X, F) > 0).all():             # cannot happen (barrier); never return a fold
         raise RuntimeError("balanced_map: a face flipped (numerical breakdown)")
     info.update(sweeps=sweeps, goal_reached=bool(goal(std, edge)), log_area_std=std, min_sphere_edge=edge,
                 seconds=time.perf_counter() - t0)

@@ -41,7 +41,7 @@ import scipy.sparse.linalg as spla
 from data_pipelines.errors import UserError
 
 __all__ = ["SphereMap", "spherical_map", "theta_phi", "map_quality", "mobius_centre", "choi_map",
-           "cmcf_map", "face_dets", "big_triangle_candidates"]
+           "cmcf_map", "face_dets", "row_dets", "big_triangle_candidates"]
 
 
 @dataclass
@@ -57,10 +57,15 @@ class SphereMap:
 # ----------------------------------------------------------------------------------------------
 # small geometry helpers
 
-def face_dets(S: np.ndarray, F: np.ndarray) -> np.ndarray:
-    """det(s_i, s_j, s_k) per face, evaluated as ((s_j−s_i)×(s_k−s_i))·(s_i+s_j+s_k)/3 (less round-off)."""
-    a, b, c = S[F[:, 0]], S[F[:, 1]], S[F[:, 2]]
+def row_dets(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> np.ndarray:
+    """det(a, b, c) per row, evaluated as ((b−a)×(c−a))·(a+b+c)/3: on a crowded sphere map (edges
+    ~1e-11, dets ~1e-21) the plain triple product a·(b×c) errs by ~1e-16 and misjudges the sign."""
     return np.einsum("ij,ij->i", np.cross(b - a, c - a), (a + b + c) / 3.0)
+
+
+def face_dets(S: np.ndarray, F: np.ndarray) -> np.ndarray:
+    """det(s_i, s_j, s_k) per face (``row_dets``: the round-off-safe form)."""
+    return row_dets(S[F[:, 0]], S[F[:, 1]], S[F[:, 2]])
 
 
 def _face_areas(X: np.ndarray, F: np.ndarray) -> np.ndarray:
