@@ -96,8 +96,11 @@ def chunk_length(model, batch_size: int, memory_gib: float = DEFAULT_MEMORY_GIB)
     cache. Measured (2·10^5 points, 2 threads, AMD EPYC, glibc's default allocator; results/perf.md
     item 13): SIS 1.40× and SIS local 1.93× the points per second of memory-limited chunks
     (134,892 / 96,908 points); caps of 8–32 MiB were alike, 64 MiB already slower."""
-    per = bytes_per_query_point(model, batch_size)
-    return max(1, min(int(CHUNK_SHARE * memory_gib * 2**30 // per), CHUNK_BYTES_MAX // per))
+    return _chunk_for(bytes_per_query_point(model, batch_size), memory_gib)
+
+
+def _chunk_for(per_point_bytes: int, memory_gib: float) -> int:
+    return max(1, min(int(CHUNK_SHARE * memory_gib * 2**30 // per_point_bytes), CHUNK_BYTES_MAX // per_point_bytes))
 
 
 def slice_query(query: dict, a: int, b: int) -> dict:
@@ -132,7 +135,7 @@ def decode_chunked(model, code, query: dict, chunk: int | str | None = "auto",
     per = bytes_per_query_point(model, B)
     limit = float(memory_gib) * 2**30
     if chunk in (None, "auto"):
-        chunk = chunk_length(model, B, memory_gib)
+        chunk = _chunk_for(per, memory_gib)
     chunk = int(chunk)
     if chunk < 0:
         raise UserError(f"decode: chunk={chunk}: use a positive number of query points, 0 (no chunking) or auto")
@@ -141,7 +144,7 @@ def decode_chunked(model, code, query: dict, chunk: int | str | None = "auto",
         what = "unchunked" if chunk == 0 else f"in chunks of {chunk:,} points"
         raise UserError(f"decode: {Q:,} query points × {B} mesh(es) {what} need ~{span * per / 2**30:.1f} GiB of "
                         f"activations, above the memory limit of {memory_gib:g} GiB; decode in chunks "
-                        f"(chunk=auto: {chunk_length(model, B, memory_gib):,} points) or raise the limit")
+                        f"(chunk=auto: {_chunk_for(per, memory_gib):,} points) or raise the limit")
     if chunk == 0 or chunk >= Q:
         return model.decode(code, query)
     outs = [model.decode(code, slice_query(query, a, min(a + chunk, Q))) for a in range(0, Q, chunk)]
