@@ -50,6 +50,9 @@
 #   that flattens (as the super-resolution ones do) meets the rule. Median epochs (1 thread, two at a
 #   time): sis 9.6, lsa_small 10.4, feastnet 16.6, tdeform 28.5 s → 120 epochs × 3 seeds of the four
 #   reconstruction methods alone ≈ 3.3 h of the 2 cores per dataset, and not converged.
+#   A higher rate (lr 1e-2, 32 epochs, same total decay, seed 2, 1 thread, two at a time; `… train.lr=1.0e-2`):
+#   SIS test 8.32 → 7.60 mm, LSA-small 5.62 → 8.90 (worse), still improving 7.1 / 10.2 % over the last 7
+#   epochs (3e-3: 3.2 / 7.0 %): further from the rule, not closer. 3e-3 stays.
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
