@@ -92,7 +92,8 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
     Fg = F[: int(mass_faces)] if np.isscalar(mass_faces) else (F if mass_faces is None else F[mass_faces])
 
     # one definition of a flip (spherical.row_dets) for the start map, the barrier and the final check
-    if not (np.isfinite(X).all() and (face_dets(X, F) > 0).all()):
+    det0 = face_dets(X, F) if np.isfinite(X).all() else None
+    if det0 is None or not (det0 > 0).all():
         raise ValueError("balanced_map: the start map must be finite and flip-free (det > 0 on every face)")
     std0, edge0 = area_figures(V, Fg, X)
     info = {"alpha": float(alpha), "goal_log_area_std": float(goal_log_area_std),
@@ -102,8 +103,8 @@ def balanced_map(V, F, S0, *, mass_faces=None, alpha: float = 0.5, goal_log_area
     def goal(std, edge):
         return std <= goal_log_area_std and edge >= goal_min_edge
 
-    Am = 0.5 * np.linalg.norm(np.cross(V[F[:, 1]] - V[F[:, 0]], V[F[:, 2]] - V[F[:, 0]]), axis=1)
-    t = Am / Am.sum() * (0.5 * face_dets(X, F).sum())        # target areas, total fixed at the start map's
+    Am = _face_areas(V, F)
+    t = Am / Am.sum() * (0.5 * det0.sum())            # target areas, total fixed at the start map's
     cot = _corner_cot(V, F)
     col = vertex_colouring(F, n)
     fi = np.repeat(np.arange(nf), 3)                  # one entry per (face, corner)
