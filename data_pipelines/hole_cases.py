@@ -1,6 +1,7 @@
 """Constructed hard boundary loops for the hole filler, and a report of how they fill and map.
 
     python -m data_pipelines.hole_cases [--sizes tiny small full]
+    python -m data_pipelines.hole_cases --irregular synth_body small 4   # badly triangulated templates
 
 prints, per case (each an open genus-0 surface, one part), the loops (vertices, bounding box,
 whether the projection onto the loop's best-fit plane is a simple polygon, the fold score of a
@@ -12,7 +13,14 @@ fill faces, mean angle error on template faces, fill methods, fill and map secon
   best-fit-plane projection overlaps itself;
 * ``saddle cap``: a sphere with everything above a saddle z = 0.35 + 0.45 (x² − y²) removed;
 * ``thin tube``: a long capsule (radius 1, 16 around) with a saddle-shaped cut at one end and a
-  side window wrapping 270° around it; ``coarse thin tube``: the same at 8 around.
+  side window wrapping 270° around it; ``coarse thin tube``: the same at 8 around;
+* ``irregular synth_face small head``: the small head badly triangulated (``irregular``: random edge
+  flips and tangential jitter, ~1,300 obtuse corners of 5,800): every linear conformal map of it
+  folds a few slivers, which ``data_pipelines.untangle`` re-embeds;
+* ``irregular synth_body small left arm``: the coarse arm (152 vertices) made more irregular (seed 3,
+  5 flip rounds, jitter 0.45, the seams kept): every conformal map folds faces (cotangent and
+  intrinsic Delaunay Laplacian alike) and untangling them fails too, so the part gets the mean-value
+  Tutte embedding (``spherical.tutte_map``), flip-free but far from conformal.
 """
 from __future__ import annotations
 
@@ -23,8 +31,8 @@ import numpy as np
 
 from data_pipelines.topology import boundary_loops, check_part_topology
 
-__all__ = ["carve", "spiral_slot", "saddle_cap", "thin_tube", "polygon_is_simple", "best_fit_projection",
-           "cases", "report", "pinched_sphere", "self_touching_slit"]
+__all__ = ["carve", "spiral_slot", "saddle_cap", "thin_tube", "irregular", "polygon_is_simple",
+           "best_fit_projection", "cases", "report", "irregular_sweep", "pinched_sphere", "self_touching_slit"]
 
 
 def carve(V: np.ndarray, F: np.ndarray, drop_vertex: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -82,6 +90,76 @@ def thin_tube(n_around: int = 16, length_over_circumference: float = 3.0):
     end = V[:, 2] > top - 3.0 + 1.2 * np.cos(2 * ang)
     window = (np.abs(V[:, 2]) < 0.9) & (np.abs(ang) < np.radians(135))
     return carve(V, F, end | window)
+
+
+def _flip_edges(V: np.ndarray, F: np.ndarray, rng: np.random.Generator, fraction: float,
+                labels: np.ndarray | None = None) -> np.ndarray:
+    """Flip a random ``fraction`` of the half-edges' edges (each face at most once; never creating a
+    duplicate edge or turning the quad's normal by 90° or more). Boundary edges stay, and with
+    per-vertex ``labels`` so does every quad whose four vertices are not of one label."""
+    F = F.copy()
+    he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
+    where = {(int(a), int(b)): (i % len(F), i // len(F)) for i, (a, b) in enumerate(he)}
+    edges = {(min(a, b), max(a, b)) for a, b in where}
+    touched = np.zeros(len(F), bool)
+    for h in rng.permutation(len(he))[: int(fraction * len(he))]:
+        a, b = int(he[h, 0]), int(he[h, 1])
+        if (b, a) not in where:
+            continue
+        (f1, k1), (f2, k2) = where[(a, b)], where[(b, a)]
+        if touched[f1] or touched[f2]:
+            continue
+        c, d = int(F[f1, (k1 + 2) % 3]), int(F[f2, (k2 + 2) % 3])
+        if (min(c, d), max(c, d)) in edges or (labels is not None and len(set(labels[[a, b, c, d]])) > 1):
+            continue
+        n_old = np.cross(V[b] - V[a], V[c] - V[a]) + np.cross(V[a] - V[b], V[d] - V[b])
+        if np.cross(V[a] - V[c], V[d] - V[c]) @ n_old <= 0 or np.cross(V[b] - V[d], V[c] - V[d]) @ n_old <= 0:
+            continue
+        F[f1], F[f2] = (c, a, d), (d, b, c)          # quad a, d, b, c: the diagonal a–b becomes c–d
+        touched[[f1, f2]] = True
+        edges.discard((min(a, b), max(a, b)))
+        edges.add((min(c, d), max(c, d)))
+    return F
+
+
+def irregular(V: np.ndarray, F: np.ndarray, seed: int = 0, flip_rounds: int = 3, jitter: float = 0.3,
+              labels: np.ndarray | None = None):
+    """A badly triangulated copy of the surface (V, F): ``flip_rounds`` rounds of random edge flips
+    (5 % of the edges each), then every non-boundary vertex moved tangentially by ``jitter`` × its mean
+    edge length, moves halved where a face would turn by ≥ 78° or get a corner under 2° (the surface
+    stays embedded, without needles). Same vertex count and boundary; many obtuse corners, i.e.
+    negative cotangent weights. ``labels`` (per vertex): part seams keep their faces."""
+    import igl
+
+    rng = np.random.default_rng(seed)
+    for _ in range(flip_rounds):
+        F = _flip_edges(V, F, rng, 0.05, labels)
+    A = igl.adjacency_matrix(F).tocsr()
+    deg = np.diff(A.indptr)
+    h = np.add.reduceat(np.linalg.norm(V[A.indices] - np.repeat(V, deg, 0), axis=1), A.indptr[:-1]) / deg
+    N = igl.per_vertex_normals(V, F)
+    d = rng.standard_normal(V.shape)
+    d -= (d * N).sum(1, keepdims=True) * N
+    move = np.ones(len(V), bool)
+    loops = boundary_loops(F, len(V))
+    if loops:
+        move[np.concatenate(loops)] = False
+
+    def normals(X):
+        return np.cross(X[F[:, 1]] - X[F[:, 0]], X[F[:, 2]] - X[F[:, 0]])
+
+    N0 = normals(V)
+    X = V.copy()
+    X[move] += jitter * h[move, None] * d[move]
+    for _ in range(30):
+        N1 = normals(X)
+        steep = (N1 * N0).sum(1) <= 0.2 * np.linalg.norm(N0, axis=1) * np.linalg.norm(N1, axis=1)
+        steep |= igl.internal_angles(X, F).min(1) < np.radians(2.0)     # no needle: a real mesh has none
+        if not steep.any():
+            break
+        v = np.unique(F[steep])
+        X[v] = 0.5 * (X[v] + V[v])
+    return X, F
 
 
 # bad input: loops that are not simple
@@ -147,6 +225,14 @@ def cases(sizes=("tiny", "small", "full")):
     yield ("saddle cap",) + saddle_cap()
     yield ("thin tube",) + thin_tube()
     yield ("coarse thin tube",) + thin_tube(8)
+    if "small" in sizes:
+        ds = generate("synth_face", "small", 0)
+        p = split_parts(ds.template_V, ds.F)[0]
+        yield ("irregular synth_face small head",) + irregular(ds.template_V[p.vertices], p.faces)
+        body = generate("synth_body", "small", 0)
+        Vb, Fb = irregular(body.template_V, body.F, 3, 5, 0.45, body.labels)
+        arm = split_parts(Vb, Fb, body.labels, body.part_names)[2]
+        yield "irregular synth_body small left arm", Vb[arm.vertices], arm.faces
 
 
 def report(sizes=("tiny", "small", "full")) -> list[dict]:
@@ -186,7 +272,41 @@ def report(sizes=("tiny", "small", "full")) -> list[dict]:
     return out
 
 
+def irregular_sweep(dataset: str, size: str, seeds: int) -> list[dict]:
+    """Parameterize ``irregular`` copies of a synthetic template (whole template, its own parts) for
+    seeds 0..seeds-1 at two strengths (3 flip rounds + jitter 0.3; 5 + 0.45); print and return one
+    record each: per part the method, mean angle error and flips, or the error message."""
+    from data_pipelines.errors import UserError
+    from data_pipelines.parameterize import parameterize
+    from data_pipelines.synthetic import generate
+
+    ds = generate(dataset, size, 0)
+    labels = getattr(ds, "labels", None)
+    out = []
+    for seed in range(seeds):
+        for rounds, jitter in ((3, 0.3), (5, 0.45)):
+            V, F = irregular(ds.template_V, ds.F, seed, rounds, jitter, labels)
+            t0 = time.perf_counter()
+            rec = {"dataset": dataset, "size": size, "seed": seed, "flip_rounds": rounds, "jitter": jitter}
+            try:
+                q = parameterize(V, F, labels, ds.part_names, where=f"irregular {dataset} {size}").quality
+                rec.update(methods=[x["method"] for x in q], angle_error_mean=[round(x["angle_error_mean"], 3) for x in q],
+                           flips=[x["flips"] for x in q])
+            except UserError as exc:
+                rec["error"] = str(exc)
+            rec["seconds"] = round(time.perf_counter() - t0, 1)
+            print(rec, flush=True)
+            out.append(rec)
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--sizes", nargs="*", default=["tiny", "small", "full"])
-    report(tuple(ap.parse_args().sizes))
+    ap.add_argument("--irregular", nargs=3, metavar=("DATASET", "SIZE", "SEEDS"),
+                    help="instead: parameterize badly triangulated copies of a synthetic template")
+    args = ap.parse_args()
+    if args.irregular:
+        irregular_sweep(args.irregular[0], args.irregular[1], int(args.irregular[2]))
+    else:
+        report(tuple(args.sizes))
