@@ -46,6 +46,8 @@ stages:
         - data_pipelines/parameterize.py
         - data_pipelines/spherical.py
         - data_pipelines/balanced.py
+        - data_pipelines/untangle.py
+        - data_pipelines/synthetic/__init__.py
         - data_pipelines/holes.py
         - data_pipelines/topology.py
         - data_pipelines/mesh_io.py

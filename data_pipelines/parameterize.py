@@ -129,8 +129,9 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
         edges = np.linalg.norm(m.sphere[:n][p.faces] - m.sphere[:n][np.roll(p.faces, -1, axis=1)], axis=2)
         rec["min_sphere_edge"] = float(edges.min())
         rec["crowded_edges"] = int((edges < CROWDED_EDGE).sum())
-        # every candidate map with its figures (method, flips, angle error, log-area std, min edge, s)
-        rec["candidates"] = [{k: a[k] for k in ("method", "method_name", "big_face", "tol", "flips",
+        # every candidate map with its figures (method, flips, angle error, log-area std, min edge, s);
+        # an untangled one names the candidate it was made from (of_attempt: its index here)
+        rec["candidates"] = [{k: a[k] for k in ("method", "method_name", "big_face", "tol", "of_attempt", "flips",
                                                 "angle_error_mean", "log_area_std", "min_sphere_edge",
                                                 "seconds", "chosen", "error") if k in a}
                              for a in m.info.get("attempts", [])]
@@ -267,6 +268,11 @@ def run(cfg) -> Path:
                   f"{CROWDED_EDGE:g} on the sphere (min {q['min_sphere_edge']:.1e}; area distortion log std "
                   f"{q['log_area_std']:.1f}): the conformal map crowds this part's vertices; split it into "
                   "shorter, rounder parts (labels=…)", file=sys.stderr)
+    for q in p.quality:
+        if q["method"].startswith("tutte"):
+            print(f"warning: {mesh}: part {q['part']} ({q['name']}): every conformal map of it folds faces, so "
+                  f"it has the mean-value Tutte embedding ({q['method']}: 0 flips, angle error mean "
+                  f"{q['angle_error_mean']:.1f}°); remesh the part more regularly or split it", file=sys.stderr)
     for q in p.quality:
         b = q.get("balanced")
         if b and not b["goal_reached"]:

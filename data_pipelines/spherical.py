@@ -21,7 +21,15 @@ Pipeline (all float64):
    Choi map is valid. Of the flip-free, centred candidates the one with the lowest mean angle error
    on the template faces is kept (which big triangle is best depends on the mesh: stopping at the
    first valid one left mirror-image limbs 0.8° apart). Cost: one Choi map per candidate (6 by
-   default), i.e. about 5–6× the single map on large meshes.
+   default), i.e. about 5–6× the single map on large meshes. When every candidate folds somewhere
+   (a badly triangulated mesh: obtuse corners make cotangent weights negative), Choi maps with the
+   intrinsic Delaunay Laplacian (``intrinsic_delaunay_laplacian``: no negative weight) join the
+   candidates, every folded candidate is untangled (``data_pipelines.untangle``: a few-ring disk
+   around each flipped face re-embedded with positive mean-value weights) and centred again, and
+   the best flip-free one is kept ("…+untangle+centre").
+   If none is flip-free even then (a coarse, badly triangulated limb), the last resort is the
+   mean-value Tutte embedding (``tutte_map``: planar-bijective by construction; "tutte…"), far from
+   conformal; ``parameterize`` warns naming the part.
 4. ``method="balanced"``: the map of 1–3, then ``data_pipelines.balanced.balanced_map`` (a
    flip-free area correction until log-area std and the shortest sphere edge meet a goal).
 
@@ -35,13 +43,15 @@ from dataclasses import dataclass, field
 
 import igl
 import numpy as np
+import robust_laplacian
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from data_pipelines.errors import UserError
 
 __all__ = ["SphereMap", "spherical_map", "theta_phi", "map_quality", "mobius_centre", "choi_map",
-           "cmcf_map", "face_dets", "row_dets", "big_triangle_candidates"]
+           "cmcf_map", "tutte_map", "mean_value_weights", "intrinsic_delaunay_laplacian", "face_dets", "row_dets",
+           "big_triangle_candidates"]
 
 
 @dataclass
@@ -210,36 +220,107 @@ def _lbs_stiffness(P: np.ndarray, F: np.ndarray, mu: np.ndarray) -> sp.csr_matri
     return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n)).tocsr()
 
 
+def _big_triangle_values(V: np.ndarray, tri: np.ndarray) -> np.ndarray:
+    """(3,2) plane positions of the big triangle ``tri``: (0,0), (1,0) and its similar third corner."""
+    a = V[tri[1]] - V[tri[0]]
+    b = V[tri[2]] - V[tri[0]]
+    aa = a @ a
+    return np.array([[0.0, 0.0], [1.0, 0.0], [(a @ b) / aa, np.linalg.norm(np.cross(a, b)) / aa]])
+
+
+def _balance_big_triangle(z: np.ndarray, F: np.ndarray, big_face: int) -> np.ndarray:
+    """Centre the planar map z and dilate it (z ↦ λz) so the big triangle, seen from the north pole,
+    and the southernmost face, seen from the south pole, get the same mean side (Choi et al. 2015)."""
+    z = z - z.mean()
+    sumabs = np.abs(z)[F].sum(1)
+    sumabs[big_face] = np.inf
+    f_in = _first_min(sumabs)
+    zb = z[F[big_face]]
+    n_side = np.mean(np.abs(zb - np.roll(zb, 1)))
+    w_in = 1.0 / np.conj(z[F[f_in]])                  # projection of S from the south pole = 1/conj(z)
+    s_side = np.mean(np.abs(w_in - np.roll(w_in, 1)))
+    return z * np.sqrt(s_side / n_side)
+
+
+def mean_value_weights(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """(n,n) mean-value weights, row i: w_ij = (tan(α/2) + tan(β/2)) / |v_i − v_j| (not symmetric;
+    Floater, "Mean value coordinates", CAGD 2003). α, β: the 3-D angles at v_i of the two faces on
+    edge ij. Positive for every non-degenerate face, unlike the cotangent weights."""
+    A = _corner_angles(V, F)
+    rows, cols, vals = [], [], []
+    for k in range(3):
+        i, j, l = F[:, k], F[:, (k + 1) % 3], F[:, (k + 2) % 3]
+        t = np.tan(0.5 * A[:, k])
+        for o in (j, l):
+            rows.append(i)
+            cols.append(o)
+            vals.append(t / np.maximum(np.linalg.norm(V[o] - V[i], axis=1), 1e-300))
+    n = len(V)
+    return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
+
+
+def tutte_map(V: np.ndarray, F: np.ndarray, big_face: int, W: sp.spmatrix | None = None) -> np.ndarray:
+    """Mean-value Tutte embedding into the big triangle, inverse stereographic projection (notes §1.6).
+
+    Every other vertex is the ``W``-weighted mean of its neighbours (default ``mean_value_weights``):
+    positive weights and a convex boundary make the planar map an embedding (Tutte 1963; Floater,
+    Math. Comp. 2003), and inverse stereographic projection keeps every face's orientation except
+    faces whose image circle grows to great-circle size (the dilation of ``_balance_big_triangle``
+    keeps the big triangle's cap small; where it is not enough, powers of 2 around it are tried).
+    Far from conformal: the last resort when no conformal candidate is flip-free. Returns (n,3) unit
+    vectors (validate).
+    """
+    n = len(V)
+    W = mean_value_weights(V, F) if W is None else W
+    p = F[big_face]
+    free = np.ones(n, dtype=bool)
+    free[p] = False
+    K = (sp.diags(np.asarray(W.sum(1)).ravel()) - W).tocsr()
+    vals = _big_triangle_values(V, p)
+    xy = np.empty((n, 2))
+    xy[p] = vals
+    lu = spla.splu(K[free][:, free].tocsc())
+    xy[free] = lu.solve(np.ascontiguousarray(-(K[free][:, p] @ vals)))
+    z = _balance_big_triangle(xy[:, 0] + 1j * xy[:, 1], F, big_face)
+    # the dilation decides which faces' image circles grow too big: the balanced one, else the
+    # nearest power of 2 around it with the fewest flipped faces
+    best = None
+    for k in (0, 1, -1, 2, -2, 3, -3, 4, -4, 5, -5, 6, -6):
+        S = _orient(_inv_stereo_north(z * 2.0 ** k), F)
+        flips = _flip_count(S, F)
+        if best is None or flips < best[0]:
+            best = (flips, S)
+        if flips == 0:
+            break
+    return best[1]
+
+
+def intrinsic_delaunay_laplacian(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
+    """(n,n) cotangent Laplacian of the intrinsic Delaunay triangulation of (V, F), negative
+    semi-definite like ``igl.cotmatrix`` (Sharp & Crane, "A Laplacian for nonmanifold triangle
+    meshes", SGP 2020; the ``robust-laplacian`` package). Its off-diagonal weights are ≥ 0 — obtuse
+    corners make none negative — but its edges are the intrinsic triangulation's, not all mesh edges."""
+    L, _ = robust_laplacian.mesh_laplacian(np.ascontiguousarray(V, dtype=np.float64),
+                                           np.ascontiguousarray(F, dtype=np.int64))
+    return (-L).tocsr()
+
+
 def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None = None,
              south_fraction: float = 0.1) -> np.ndarray:
     """Choi–Lam–Lui linear spherical conformal map with ``big_face`` as the big triangle.
 
-    ``L``: optional precomputed cotangent Laplacian (igl.cotmatrix, negative semi-definite).
+    ``L``: optional precomputed Laplacian (default igl.cotmatrix; negative semi-definite, e.g.
+    ``intrinsic_delaunay_laplacian``).
     Returns (n,3) unit vectors (may contain NaN or flips: validate).
     """
     n = len(V)
     if L is None:
         L = igl.cotmatrix(V, F)
     p = F[big_face]
-    a = V[p[1]] - V[p[0]]
-    b = V[p[2]] - V[p[0]]
-    aa = a @ a
-    x3 = (a @ b) / aa
-    y3 = np.linalg.norm(np.cross(a, b)) / aa
-    vals = np.array([[0.0, 0.0], [1.0, 0.0], [x3, y3]])
+    vals = _big_triangle_values(V, p)
     # north step: harmonic map into the triangle (−L is the positive stiffness)
     xy = _solve_spd_block(-L, p, vals)
-    z = xy[:, 0] + 1j * xy[:, 1]
-    z = z - z.mean()
-    # balance the big triangle against the southernmost face (dilation z ↦ λz)
-    sumabs = np.abs(z)[F].sum(1)
-    sumabs[big_face] = np.inf
-    f_in = _first_min(sumabs)
-    zb = z[p]
-    n_side = np.mean(np.abs(zb - np.roll(zb, 1)))
-    w_in = 1.0 / np.conj(z[F[f_in]])                  # projection of S from the south pole = 1/conj(z)
-    s_side = np.mean(np.abs(w_in - np.roll(w_in, 1)))
-    z = z * np.sqrt(s_side / n_side)
+    z = _balance_big_triangle(xy[:, 0] + 1j * xy[:, 1], F, big_face)
     S = _inv_stereo_north(z)
     # south-pole step: quasi-conformal correction of the northern region. On coarse, long thin
     # parts (a limb of a few hundred vertices) the Beltrami system (its stiffness is not a Tutte
@@ -497,21 +578,29 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
                          "seconds": round(time.perf_counter() - t_start, 6)})
         results.append(r)
 
-    if method in ("auto", "choi"):
-        L = igl.cotmatrix(V, F)
-        # every big-triangle candidate: which one gives the best map depends on the mesh, not on
-        # its size (the first valid one left mirror-image parts with maps 0.8-2.4° apart)
+    def big_triangle_maps(name, make):
+        """Map and record ``make(f)`` for every big-triangle candidate f; the results (numerical
+        failures are recorded as attempts with their error)."""
+        out = []
         for f in big_triangle_candidates(V, F)[:max_triangles]:
             ts = time.perf_counter()
             try:
                 with np.errstate(all="ignore"):
-                    r = finish(choi_map(V, F, f, L), "choi")
+                    r = finish(make(f), name)
             except (RuntimeError, np.linalg.LinAlgError) as exc:   # e.g. a singular Beltrami system
-                attempts.append({"method": "choi", "big_face": f, "valid": False, "centred": False,
+                attempts.append({"method": name, "big_face": f, "valid": False, "centred": False,
                                  "error": f"{type(exc).__name__}: {exc}"})
                 continue
             r[2]["big_face"] = f
-            record(r, {"method": "choi", "big_face": f}, ts)
+            record(r, {"method": name, "big_face": f}, ts)
+            out.append(r)
+        return out
+
+    if method in ("auto", "choi"):
+        L = igl.cotmatrix(V, F)
+        # every big-triangle candidate: which one gives the best map depends on the mesh, not on
+        # its size (the first valid one left mirror-image parts with maps 0.8-2.4° apart)
+        big_triangle_maps("choi", lambda f: choi_map(V, F, f, L))
     # cMCF costs 100 factorisations: on large parts only when no Choi map is valid
     if method == "cmcf" or not any(good(r) for r in results) or (method == "auto" and len(V) <= compare_below):
         for tol in (1e-4, 0.0):   # early-stopped flow first, the full 100 steps if that is not valid
@@ -526,6 +615,56 @@ def spherical_map(V, F, *, mass_faces=None, method: str = "auto", centre: bool =
             record(r, {"method": "cmcf", "tol": tol}, ts)
             if good(r):
                 break
+
+    def untangled(r):
+        """Record the untangled (then re-centred) version of the candidate ``r``: a folded one, or a
+        flip-free one whose centring folds it."""
+        from data_pipelines.untangle import untangle
+
+        ts = time.perf_counter()
+        S = r[1]
+        if r[3] and centre:               # flip-free, but centring folds it: untangle the centred map
+            S, _ = mobius_centre(S, Fm, mass)
+        best = None                       # (map, centred, centring info)
+        for _ in range(3):                # centring moves every vertex a little: it may fold a sliver again
+            S = untangle(V, F, S, W=W)
+            if S is None:
+                break
+            best = (S, not centre, {})
+            if not centre:
+                break
+            Sc, cinfo = mobius_centre(S, Fm, mass)
+            if _valid(Sc, F):
+                best = (Sc, cinfo["centroid_norm"] < 1e-8, cinfo)
+                break
+            S = Sc
+        if best is None:
+            attempts.append({"method": "untangle", "of_attempt": r[2]["attempt"], "valid": False,
+                             "centred": False, "error": "no disk up to the largest ring count unfolds it"})
+            return
+        S, centred, cinfo = best
+        name = r[0] + "+untangle" + ("+centre" if centre and centred else "")
+        u = (name, S, dict(cinfo, untangled_from=r[2]["attempt"]), True, centred)
+        record(u, {"method": "untangle", "of_attempt": r[2]["attempt"]}, ts)
+
+    if not any(good(r) for r in results):
+        W = mean_value_weights(V, F)      # the untangling's and the Tutte embedding's weights
+    if results and not any(good(r) for r in results):
+        # every candidate folds somewhere (obtuse corners make cotangent weights negative): Choi maps
+        # with the intrinsic Delaunay Laplacian (no negative weight) as further candidates, then every
+        # folded candidate untangled — a small disk around each flipped face re-embedded — and centred
+        # again (data_pipelines.untangle)
+        if method in ("auto", "choi"):
+            L_idt = intrinsic_delaunay_laplacian(V, F)
+            big_triangle_maps("choi-idt", lambda f: choi_map(V, F, f, L_idt))
+        for r in [r for r in results if not good(r) and np.isfinite(r[1]).all()]:
+            untangled(r)
+    if not any(r[3] for r in results):
+        # still nothing flip-free (a coarse, badly triangulated limb): the mean-value Tutte
+        # embedding, planar-bijective by construction, untangled where the projection folds a face
+        for r in big_triangle_maps("tutte", lambda f: tutte_map(V, F, f, W)):
+            if not good(r) and np.isfinite(r[1]).all():
+                untangled(r)
 
     def rank(r):
         err = _angle_error(V, Fm, r[1]) if np.isfinite(r[1]).all() else np.inf
