@@ -182,10 +182,11 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
                    infer_batches: int = 2, precisions: Sequence[str] = ("fp32", "bf16"), n_test: int | None = None,
                    gemm_ref: float | None = None, warmup_batch: int = 8, seed: int = 0,
                    local_gemm: bool = True, gemm_ref_bf16: float | None = None,
-                   device: torch.device | str = "cpu") -> dict[str, Any]:
+                   device: torch.device | str = "cpu", model: torch.nn.Module | None = None) -> dict[str, Any]:
     """Training-step and inference throughput of one method (see the module docstring), on ``device``
     (every timed interval ends with a device synchronisation, so CUDA's asynchronous launches are
-    counted; benchmarks.perf_gpu)."""
+    counted; benchmarks.perf_gpu). ``model``: one built from (cfg, data) already (it takes the timed
+    optimiser steps); default a fresh one, seeded by ``seed``."""
     from benchmarks.batches import BatchMaker, actual_points
     from benchmarks.evaluate import build_model, param_counts
     from benchmarks.fastpath import check_precision, forward_loss
@@ -193,8 +194,9 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
 
     precisions = [check_precision(p) for p in precisions]
     device = torch.device(device)
-    torch.manual_seed(seed)
-    model, _ = build_model(cfg, data)
+    if model is None:
+        torch.manual_seed(seed)
+        model, _ = build_model(cfg, data)
     model = model.to(device)
     counts = param_counts(model)
     bm = BatchMaker(data, cfg, device)

@@ -118,14 +118,21 @@ def test_set_batches(data, cfg, device: torch.device, n_test: int, seed: int = 0
     return out
 
 
-def measure_inference(method: str, data, cfg, device: torch.device, n_test: int, repeats: int,
-                      warmup: int) -> dict[str, Any]:
+def build_method(cfg, data, device: torch.device) -> torch.nn.Module:
+    """The method's model on the device, seeded (one per method: its training steps, then its timed
+    test-set passes; the time of a pass does not depend on the weights)."""
     from benchmarks.evaluate import build_model
-    from benchmarks.timing import time_inference
 
     torch.manual_seed(0)
     model, _ = build_model(cfg, data)
-    model = model.to(device).eval()
+    return model.to(device)
+
+
+def measure_inference(method: str, model: torch.nn.Module, data, cfg, device: torch.device, n_test: int,
+                      repeats: int, warmup: int) -> dict[str, Any]:
+    from benchmarks.timing import time_inference
+
+    model = model.eval()
     batches = test_set_batches(data, cfg, device, n_test)
     t = time_inference(lambda b: model(b), batches, device, repeats=repeats, warmup=warmup)
     return {"test_set_inference_s": t["median_s"], "inference_repeats_s": t["repeats_s"],
@@ -169,19 +176,21 @@ def measure_dataset(dataset: str, args, device: torch.device, res: dict, write, 
             cfg = perf.method_cfg(m, dataset, args.size, args.budget_scale)
             r["deterministic"] = bool(cfg.train.get("deterministic", True))
             set_determinism(r["deterministic"], None)                           # what a user's run gets
+            model = build_method(cfg, data, device)
             if m in LEARNED:
                 B = int(args.batch or cfg.train.batch_size)
                 s = perf.measure_method(m, data, cfg, batch_size=B, train_steps=args.steps, infer_batches=1,
                                         precisions=res["precisions"], gemm_ref=res["gemm_gflops"],
                                         gemm_ref_bf16=res.get("gemm_gflops_bf16"), local_gemm=False,
-                                        warmup_batch=min(8, B), device=device)
+                                        warmup_batch=min(8, B), device=device, model=model)
                 keep = ("decoder_params", "total_params", "points", "batch_size", "step_s", "matmul_gflop_per_sample",
                         "precision", "gemm_fraction", "gemm_fraction_of_dtype_ceiling", "task")
                 r.update({k: s[k] for k in keep if k in s})
                 for p in res["precisions"]:
                     r[f"samples_per_s_{p}"] = s[f"samples_per_s_{p}"]
                     r[f"matmul_fraction_{p}"] = s.get(f"matmul_fraction_{p}")
-            r.update(measure_inference(m, data, cfg, device, sizes["test"], args.infer_repeats, args.infer_warmup))
+            r.update(measure_inference(m, model, data, cfg, device, sizes["test"], args.infer_repeats,
+                                       args.infer_warmup))
             if m in LEARNED:
                 epochs = int(cfg.train.epochs)
                 steps = math.ceil(sizes["train"] / r["batch_size"])
