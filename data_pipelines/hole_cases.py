@@ -272,10 +272,11 @@ def report(sizes=("tiny", "small", "full")) -> list[dict]:
     return out
 
 
-def irregular_sweep(dataset: str, size: str, seeds: int) -> list[dict]:
+def irregular_sweep(dataset: str, size: str, seeds: int, map_method: str = "auto") -> list[dict]:
     """Parameterize ``irregular`` copies of a synthetic template (whole template, its own parts) for
-    seeds 0..seeds-1 at two strengths (3 flip rounds + jitter 0.3; 5 + 0.45); print and return one
-    record each: per part the method, mean angle error and flips, or the error message."""
+    seeds 0..seeds-1 at two strengths (3 flip rounds + jitter 0.3; 5 + 0.45) with ``map_method``;
+    print and return one record each: per part the method, mean angle error and flips (and for
+    ``balanced``: log-area std, min sphere edge, goal reached, seconds), or the error message."""
     from data_pipelines.errors import UserError
     from data_pipelines.parameterize import parameterize
     from data_pipelines.synthetic import generate
@@ -289,9 +290,15 @@ def irregular_sweep(dataset: str, size: str, seeds: int) -> list[dict]:
             t0 = time.perf_counter()
             rec = {"dataset": dataset, "size": size, "seed": seed, "flip_rounds": rounds, "jitter": jitter}
             try:
-                q = parameterize(V, F, labels, ds.part_names, where=f"irregular {dataset} {size}").quality
+                q = parameterize(V, F, labels, ds.part_names, method=map_method,
+                                 where=f"irregular {dataset} {size}").quality
                 rec.update(methods=[x["method"] for x in q], angle_error_mean=[round(x["angle_error_mean"], 3) for x in q],
                            flips=[x["flips"] for x in q])
+                if map_method == "balanced":
+                    rec.update(log_area_std=[round(x["log_area_std"], 3) for x in q],
+                               min_sphere_edge=[float(f"{x['min_sphere_edge']:.2e}") for x in q],
+                               goal_reached=[x["balanced"]["goal_reached"] for x in q],
+                               balanced_seconds=[round(x["balanced"]["seconds"], 1) for x in q])
             except UserError as exc:
                 rec["error"] = str(exc)
             rec["seconds"] = round(time.perf_counter() - t0, 1)
@@ -305,8 +312,10 @@ if __name__ == "__main__":
     ap.add_argument("--sizes", nargs="*", default=["tiny", "small", "full"])
     ap.add_argument("--irregular", nargs=3, metavar=("DATASET", "SIZE", "SEEDS"),
                     help="instead: parameterize badly triangulated copies of a synthetic template")
+    ap.add_argument("--map-method", default="auto", choices=["auto", "balanced"],
+                    help="with --irregular: the sphere map (default auto, the conformal one)")
     args = ap.parse_args()
     if args.irregular:
-        irregular_sweep(args.irregular[0], args.irregular[1], int(args.irregular[2]))
+        irregular_sweep(args.irregular[0], args.irregular[1], int(args.irregular[2]), args.map_method)
     else:
         report(tuple(args.sizes))

@@ -185,3 +185,34 @@ def test_irregular_sweep_maps_every_part_flip_free(capsys):
     assert len(recs) == 2 and all("error" not in r for r in recs), recs
     assert all(r["flips"] == [0, 0, 0] for r in recs)
     assert any("+untangle" in m for r in recs for m in r["methods"])       # the sweep is hard enough to need it
+
+
+
+def test_irregular_sweep_with_the_balanced_map_reports_its_figures(capsys):
+    from data_pipelines.hole_cases import irregular_sweep
+
+    recs = irregular_sweep("synth_face", "tiny", 1, map_method="balanced")
+    assert len(recs) == 2 and all("error" not in r for r in recs), recs
+    for r in recs:
+        assert r["flips"] == [0, 0, 0] and all(m.endswith("+balanced") for m in r["methods"])
+        assert len(r["goal_reached"]) == len(r["log_area_std"]) == len(r["min_sphere_edge"]) == 3
+        assert all(s <= 1.0 and e >= 1e-3 for s, e, g in zip(r["log_area_std"], r["min_sphere_edge"], r["goal_reached"]) if g)
+
+
+def test_the_balanced_map_uncrowds_a_tutte_embedding_flip_free():
+    """The last-resort Tutte map of a coarse irregular limb is crowded (log-area std 9.1, min sphere
+    edge 1e-7); the area-balanced map starts from any flip-free map: from this one it meets the edge
+    goal and settles at log-area std 1.145 (the equilibrium of its energy at alpha 0.5, just short of
+    the 1.0 goal: reported as not reached, which the entry point warns about)."""
+    from data_pipelines.hole_cases import cases
+    from data_pipelines.parameterize import parameterize
+
+    (name, V, F), = [c for c in cases(("small",)) if c[0] == "irregular synth_body small left arm"]
+    p = parameterize(V, F, where=name, method="balanced")
+    q = p.quality[0]
+    assert q["method"].startswith("tutte") and q["method"].endswith("+balanced") and q["flips"] == 0
+    b = q["balanced"]
+    assert b["start_log_area_std"] > 9 and b["start_min_sphere_edge"] < 1e-6, b
+    assert b["log_area_std"] < 1.2 and b["min_sphere_edge"] >= 1e-3 and not b["goal_reached"], b
+    assert q["min_sphere_edge"] >= 1e-3
+    assert (face_dets(p.parts[0].sphere, p.parts[0].F) > 0).all()
