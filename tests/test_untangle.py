@@ -203,7 +203,8 @@ def test_the_balanced_map_uncrowds_a_tutte_embedding_flip_free():
     """The last-resort Tutte map of a coarse irregular limb is crowded (log-area std 9.1, min sphere
     edge 1e-7); the area-balanced map starts from any flip-free map: from this one it meets the edge
     goal and settles at log-area std 1.145 (the equilibrium of its energy at alpha 0.5, just short of
-    the 1.0 goal: reported as not reached, which the entry point warns about)."""
+    the 1.0 goal: reported as not reached, which the entry point warns about; the test holds the
+    figures, and the report to them, not the shortfall)."""
     from data_pipelines.hole_cases import cases
     from data_pipelines.parameterize import parameterize
 
@@ -213,6 +214,7 @@ def test_the_balanced_map_uncrowds_a_tutte_embedding_flip_free():
     assert q["method"].startswith("tutte") and q["method"].endswith("+balanced") and q["flips"] == 0
     b = q["balanced"]
     assert b["start_log_area_std"] > 9 and b["start_min_sphere_edge"] < 1e-6, b
-    assert b["log_area_std"] < 1.2 and b["min_sphere_edge"] >= 1e-3 and not b["goal_reached"], b
+    assert b["log_area_std"] < 1.2 and b["min_sphere_edge"] >= 1e-3, b
+    assert b["goal_reached"] == (b["log_area_std"] <= 1.0), b
     assert q["min_sphere_edge"] >= 1e-3
     assert (face_dets(p.parts[0].sphere, p.parts[0].F) > 0).all()
