@@ -110,10 +110,12 @@ def _inv_stereo_south(w: np.ndarray) -> np.ndarray:
     return np.stack([2 * w.real, 2 * w.imag, 1.0 - r2], 1) / (1.0 + r2)[:, None]
 
 
-def _solve_spd_block(K: sp.spmatrix, fixed: np.ndarray, values: np.ndarray) -> np.ndarray:
-    """Solve K x = 0 on the free rows with x[fixed] = values (K: positive semi-definite stiffness).
+def _solve_block(K: sp.spmatrix, fixed: np.ndarray, values: np.ndarray, spd: bool = True) -> np.ndarray:
+    """Solve K x = 0 on the free rows with x[fixed] = values (K: a stiffness, rows of a Laplacian).
 
-    ``values`` (k, c) real; returns x (n, c). The free block is SPD; factored once with SuperLU.
+    ``values`` (k, c) real; returns x (n, c). The free block is factored once with SuperLU: ``spd``
+    (a symmetric positive-definite block, e.g. cotangent weights) without pivoting, else (e.g. the
+    non-symmetric mean-value weights) with SuperLU's default pivoting.
     """
     n = K.shape[0]
     free = np.ones(n, dtype=bool)
@@ -121,8 +123,11 @@ def _solve_spd_block(K: sp.spmatrix, fixed: np.ndarray, values: np.ndarray) -> n
     K = K.tocsr()
     Kff = K[free][:, free].tocsc()
     rhs = -(K[free][:, fixed] @ values)
-    # SPD: no pivoting needed; minimum degree on A+Aᵀ gives ~40 % less fill than COLAMD here
-    lu = spla.splu(Kff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    if spd:
+        # no pivoting needed; minimum degree on A+Aᵀ gives ~40 % less fill than COLAMD here
+        lu = spla.splu(Kff, permc_spec="MMD_AT_PLUS_A", diag_pivot_thresh=0.0, options={"SymmetricMode": True})
+    else:
+        lu = spla.splu(Kff)
     x = np.empty((n, values.shape[1]))
     x[fixed] = values
     x[free] = lu.solve(np.ascontiguousarray(rhs))
@@ -259,6 +264,11 @@ def mean_value_weights(V: np.ndarray, F: np.ndarray) -> sp.csr_matrix:
     return sp.csr_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n, n))
 
 
+def _stiffness(W: sp.spmatrix) -> sp.csr_matrix:
+    """diag(Σ_j w_ij) − W: the rows of K x = 0 say x_i = Σ_j w_ij x_j / Σ_j w_ij (a convex combination)."""
+    return (sp.diags(np.asarray(W.sum(1)).ravel()) - W).tocsr()
+
+
 def tutte_map(V: np.ndarray, F: np.ndarray, big_face: int, W: sp.spmatrix | None = None) -> np.ndarray:
     """Mean-value Tutte embedding into the big triangle, inverse stereographic projection (notes §1.6).
 
@@ -270,17 +280,8 @@ def tutte_map(V: np.ndarray, F: np.ndarray, big_face: int, W: sp.spmatrix | None
     Far from conformal: the last resort when no conformal candidate is flip-free. Returns (n,3) unit
     vectors (validate).
     """
-    n = len(V)
     W = mean_value_weights(V, F) if W is None else W
-    p = F[big_face]
-    free = np.ones(n, dtype=bool)
-    free[p] = False
-    K = (sp.diags(np.asarray(W.sum(1)).ravel()) - W).tocsr()
-    vals = _big_triangle_values(V, p)
-    xy = np.empty((n, 2))
-    xy[p] = vals
-    lu = spla.splu(K[free][:, free].tocsc())
-    xy[free] = lu.solve(np.ascontiguousarray(-(K[free][:, p] @ vals)))
+    xy = _solve_block(_stiffness(W), F[big_face], _big_triangle_values(V, F[big_face]), spd=False)
     z = _balance_big_triangle(xy[:, 0] + 1j * xy[:, 1], F, big_face)
     # the dilation decides which faces' image circles grow too big: the balanced one, else the
     # nearest power of 2 around it with the fewest flipped faces
@@ -319,7 +320,7 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
     p = F[big_face]
     vals = _big_triangle_values(V, p)
     # north step: harmonic map into the triangle (−L is the positive stiffness)
-    xy = _solve_spd_block(-L, p, vals)
+    xy = _solve_block(-L, p, vals)
     z = _balance_big_triangle(xy[:, 0] + 1j * xy[:, 1], F, big_face)
     S = _inv_stereo_north(z)
     # south-pole step: quasi-conformal correction of the northern region. On coarse, long thin
@@ -336,7 +337,7 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
             P = 1.0 / np.conj(z)
             mu = beltrami_coefficient(P, V, F)
             K = _lbs_stiffness(P, F, mu)
-            g = _solve_spd_block(K, fixed, np.stack([P[fixed].real, P[fixed].imag], 1))
+            g = _solve_block(K, fixed, np.stack([P[fixed].real, P[fixed].imag], 1))
         g = g[:, 0] + 1j * g[:, 1]
         if np.isfinite(g).all():
             T = _inv_stereo_south(g)

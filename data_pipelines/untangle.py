@@ -31,9 +31,8 @@ from __future__ import annotations
 import igl
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
-from data_pipelines.spherical import _inv_stereo_north, face_dets, mean_value_weights
+from data_pipelines.spherical import _inv_stereo_north, _solve_block, _stiffness, face_dets, mean_value_weights
 from data_pipelines.synthetic import rotation_matrix
 
 __all__ = ["untangle"]
@@ -70,28 +69,23 @@ def _clusters(F: np.ndarray, bad: np.ndarray, n: int) -> list[np.ndarray]:
     return [bad[lab == c] for c in range(ncomp)]
 
 
-def _re_embed(S, free, weights):
-    """Place the free vertices by the convex-combination solve in the cluster's chart; new S."""
+def _re_embed(S, free, K):
+    """Place the free vertices by the convex-combination solve in the cluster's chart; new S.
+    ``K``: the mean-value weights' ``_stiffness``."""
     c = S[free].sum(0)
     c = c / np.linalg.norm(c)
     R = _rotation_to_south(c)
     X = S @ R.T
     z = (X[:, 0] + 1j * X[:, 1]) / np.maximum(1.0 - X[:, 2], 1e-300)
-    idx_free = np.flatnonzero(free)
-    W = weights[idx_free]                          # rows of the free vertices
-    deg = np.asarray(W.sum(1)).ravel()
-    Wff = W[:, idx_free]
-    zf = np.where(free, 0.0, z)
-    rhs = W @ zf                                   # Σ_j∈fixed w_ij z_j
-    K = (sp.diags(deg) - Wff).tocsc()
+    fixed = np.flatnonzero(~free)
     try:
-        xy = spla.splu(K).solve(np.ascontiguousarray(np.stack([rhs.real, rhs.imag], 1)))
+        xy = _solve_block(K, fixed, np.stack([z[fixed].real, z[fixed].imag], 1), spd=False)
     except RuntimeError:                           # a singular block (degenerate weights): rejected
         return np.full_like(S, np.nan)
-    z = z.copy()
-    z[idx_free] = xy[:, 0] + 1j * xy[:, 1]
+    idx_free = np.flatnonzero(free)
+    z = xy[idx_free, 0] + 1j * xy[idx_free, 1]
     out = S.copy()
-    out[idx_free] = _inv_stereo_north(z[idx_free]) @ R
+    out[idx_free] = _inv_stereo_north(z) @ R
     out[idx_free] /= np.linalg.norm(out[idx_free], axis=1, keepdims=True)
     return out
 
@@ -112,12 +106,14 @@ def untangle(V: np.ndarray, F: np.ndarray, S: np.ndarray, *, rings=RINGS, max_fr
         return None
     A = igl.adjacency_matrix(F).tocsr()
     inc = sp.csr_matrix((np.ones(3 * len(F)), (np.arange(len(F)).repeat(3), F.ravel())), shape=(len(F), n))
+    K = None                                       # the stiffness, built at the first flipped face
     for _ in range(max_rounds):
         bad = np.flatnonzero(~(face_dets(S, F) > 0))
         if not len(bad):
             return S
-        if W is None:
-            W = mean_value_weights(V, F)
+        if K is None:
+            W = mean_value_weights(V, F) if W is None else W
+            K = _stiffness(W)
         fixed_cluster = False
         for cluster in _clusters(F, bad, n):
             seed = np.unique(F[cluster])
@@ -127,7 +123,7 @@ def untangle(V: np.ndarray, F: np.ndarray, S: np.ndarray, *, rings=RINGS, max_fr
                     break
                 rows = np.flatnonzero((inc @ free.astype(np.float64)) > 0)   # faces touching a free vertex
                 with np.errstate(all="ignore"):
-                    T = _re_embed(S, free, W)
+                    T = _re_embed(S, free, K)
                 if np.isfinite(T).all() and (face_dets(T, F[rows]) > 0).all():
                     S = T
                     fixed_cluster = True
