@@ -22,6 +22,140 @@ from data_pipelines.errors import UserError
 MESH_SUFFIXES = (".ply", ".obj", ".off", ".stl")
 
 
+_PLY_TYPES = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+
+
+def parse_ply(data: bytes, where: str) -> tuple[np.ndarray, np.ndarray | None] | None:
+    """Parse a PLY (binary or ASCII) held in ``data`` → (V float64 (n, 3), F int64 (m, 3) or None).
+
+    The vertex element must come first with scalar properties (any order, extra ones such as normals
+    or colours are skipped). A triangle ``face`` element right after it (a ``list`` property, the
+    usual ``vertex_indices``, plus optional scalar properties) is read too, so a file cut short in its
+    face block or with other triangles is caught; F is None when there is no such element or its
+    layout is not handled here (more list properties). Returns ``None`` when the vertex layout is not
+    handled (the caller falls back to trimesh). Raises ``UserError`` on a malformed or truncated file
+    and on non-triangular faces (never triangulated silently: face order is part of the template).
+    """
+    end = data.find(b"end_header")
+    if not data.startswith(b"ply") or end < 0:
+        raise UserError(f"{where}: not a PLY file (missing 'ply' magic or 'end_header')")
+    nl = data.find(b"\n", end)
+    if nl < 0:
+        raise UserError(f"{where}: truncated PLY header")
+    header = data[:end].decode("ascii", errors="replace").splitlines()
+    body = nl + 1
+    fmt = None
+    # per element: (name, count, [(property, dtype code or None for a list, (count, index) codes of a list)])
+    elements: list[tuple[str, int, list[tuple[str, str | None, tuple[str, str] | None]]]] = []
+    for line in header[1:]:
+        parts = line.split()
+        if not parts or parts[0] in ("comment", "obj_info"):
+            continue
+        if parts[0] == "format" and len(parts) >= 2:
+            fmt = parts[1]
+        elif parts[0] == "element" and len(parts) == 3:
+            try:
+                elements.append((parts[1], int(parts[2]), []))
+            except ValueError:
+                raise UserError(f"{where}: bad PLY element line {line!r}") from None
+        elif parts[0] == "property" and elements:
+            if parts[1] == "list" and len(parts) == 5 and parts[2] in _PLY_TYPES and parts[3] in _PLY_TYPES:
+                elements[-1][2].append((parts[4], None, (_PLY_TYPES[parts[2]], _PLY_TYPES[parts[3]])))
+            elif parts[1] == "list":
+                elements[-1][2].append((parts[-1], None, None))
+            elif len(parts) == 3 and parts[1] in _PLY_TYPES:
+                elements[-1][2].append((parts[2], _PLY_TYPES[parts[1]], None))
+            else:
+                return None
+    if fmt not in ("binary_little_endian", "binary_big_endian", "ascii"):
+        return None
+    if not elements or elements[0][0] != "vertex":
+        return None
+    _, n, props = elements[0]
+    if any(t is None for _, t, _ in props):
+        return None
+    names = [p for p, _, _ in props]
+    if not all(c in names for c in "xyz"):
+        raise UserError(f"{where}: PLY vertex element lacks x/y/z properties")
+    face = elements[1] if len(elements) > 1 and elements[1][0] == "face" else None
+    lists = [lp for _, t, lp in face[2] if t is None] if face else []
+    # a triangle list first, then scalars only: the layout read here
+    face_ok = face is not None and len(lists) == 1 and lists[0] is not None and face[2][0][1] is None
+    if fmt == "ascii":
+        lines = data[body:].split(b"\n", n + (face[1] if face_ok else 0))
+        try:
+            table = np.array(b" ".join(lines[:n]).split(), dtype=np.float64).reshape(n, len(props))
+        except ValueError:
+            raise UserError(f"{where}: truncated or malformed ASCII PLY vertex block") from None
+        V = np.ascontiguousarray(table[:, [names.index(c) for c in "xyz"]])
+        F = None
+        if face_ok:
+            m = face[1]
+            rows = [r.split() for r in lines[n:n + m]]
+            if len(rows) < m or any(not r for r in rows):
+                raise UserError(f"{where}: truncated ASCII PLY face block ({len(rows)} of {m} faces)")
+            poly = next((k for k, r in enumerate(rows) if r[0] != b"3"), None)
+            if poly is not None:
+                _not_triangles(where, poly, rows[poly][0].decode(errors="replace"))
+            try:
+                F = np.array([r[1:4] for r in rows], dtype=np.int64)
+            except ValueError:
+                raise UserError(f"{where}: malformed ASCII PLY face block") from None
+            if len(F) and F.shape[1] != 3:
+                raise UserError(f"{where}: truncated or malformed ASCII PLY face block")
+    else:
+        order = "<" if fmt == "binary_little_endian" else ">"
+        dtype = np.dtype([(p, order + t) for p, t, _ in props])
+        need = body + n * dtype.itemsize
+        if len(data) < need:
+            raise UserError(f"{where}: truncated PLY file ({len(data)} bytes, vertex block needs {need})")
+        rec = np.frombuffer(data, dtype=dtype, count=n, offset=body)
+        V = np.stack([rec["x"], rec["y"], rec["z"]], axis=1).astype(np.float64)
+        F = None
+        if face_ok and face[1]:
+            m = face[1]
+            ct, it = lists[0]
+            fdt = np.dtype([("n", order + ct), ("v", order + it, (3,))]
+                           + [(f"p{k}", order + t) for k, (_, t, _) in enumerate(face[2][1:])])
+            first = np.frombuffer(data, dtype=order + ct, count=1, offset=need) if len(data) > need else None
+            if first is None:
+                raise UserError(f"{where}: truncated PLY file ({len(data)} bytes, face block starts at {need})")
+            if int(first[0]) != 3:
+                _not_triangles(where, 0, int(first[0]))
+            fneed = need + m * fdt.itemsize     # triangles: fixed-size records, so the length is known
+            if len(data) < fneed:
+                raise UserError(f"{where}: truncated PLY file ({len(data)} bytes, face block needs {fneed})")
+            frec = np.frombuffer(data, dtype=fdt, count=m, offset=need)
+            poly = np.flatnonzero(frec["n"] != 3)
+            if len(poly):       # a later n-gon shifts every record after it: not a triangle mesh
+                _not_triangles(where, int(poly[0]), int(frec["n"][poly[0]]))
+            F = frec["v"].astype(np.int64)
+    if F is not None and len(F) and (F.min() < 0 or F.max() >= n):
+        bad = int(F.max()) if F.max() >= n else int(F.min())
+        raise UserError(f"{where}: field 'face' indexes vertex {bad} outside 0..{n - 1}")
+    return V, F
+
+
+def _not_triangles(where: str, face: int, count) -> None:
+    raise UserError(f"{where}: field 'face' is not triangular (face {face} has {count} vertices); "
+                    "triangulate the mesh first (its face order defines the template)")
+
+
+def same_faces(A: np.ndarray, B: np.ndarray) -> bool:
+    """Whether two face arrays hold the same triangles (in any order, any rotation or winding)."""
+    if A.shape != B.shape:
+        return False
+    if np.array_equal(A, B):
+        return True
+    key = lambda F: np.unique(np.sort(F, axis=1), axis=0)  # noqa: E731
+    return len(key(A)) == len(A) and np.array_equal(key(A), key(B))
+
+
 def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
     """Read a triangle mesh (.ply/.obj/.off/.stl) → (V float64 (n,3), F int64 (m,3)).
 
@@ -35,18 +169,59 @@ def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
         raise UserError(f"{path}: mesh file not found")
     if path.suffix.lower() not in MESH_SUFFIXES:
         raise UserError(f"{path}: unsupported mesh format {path.suffix!r} (use one of {', '.join(MESH_SUFFIXES)})")
-    try:
-        mesh = trimesh.load(path, process=False, maintain_order=True, force="mesh")
-    except Exception as exc:  # trimesh raises many types on corrupt files
-        raise UserError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
-    V = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=np.float64)
-    F = np.asarray(getattr(mesh, "faces", np.empty((0, 3))), dtype=np.int64)
+    parsed = None
+    if path.suffix.lower() == ".ply":       # our reader: the same checks and messages as every COMA frame
+        try:
+            parsed = parse_ply(path.read_bytes(), str(path))
+        except OSError as exc:
+            raise UserError(f"{path}: cannot read mesh ({exc.strerror or exc})") from None
+    if parsed is not None and parsed[1] is not None:
+        V, F = parsed
+    else:
+        _reject_polygons(path)
+        try:
+            mesh = trimesh.load(path, process=False, maintain_order=True, force="mesh")
+        except Exception as exc:  # trimesh raises many types on corrupt files
+            raise UserError(f"{path}: cannot read mesh ({type(exc).__name__}: {exc})") from None
+        V = np.asarray(getattr(mesh, "vertices", np.empty((0, 3))), dtype=np.float64)
+        F = np.asarray(getattr(mesh, "faces", np.empty((0, 3))), dtype=np.int64)
     if V.ndim != 2 or V.shape[1] != 3 or len(V) == 0:
         raise UserError(f"{path}: field 'vertex' is empty or not (n, 3)")
     if F.ndim != 2 or F.shape[1] != 3 or len(F) == 0:
         raise UserError(f"{path}: field 'face' is empty or not triangular")
     check_mesh_arrays(V, F, str(path))
     return np.ascontiguousarray(V), np.ascontiguousarray(F)
+
+
+def _reject_polygons(path: Path) -> None:
+    """Refuse an OBJ/OFF with faces of more than 3 vertices: trimesh would triangulate them and so
+    renumber the faces, which every template array is indexed by."""
+    suffix = path.suffix.lower()
+    if suffix not in (".obj", ".off"):
+        return
+    try:
+        lines = path.read_text(errors="replace").splitlines()
+    except OSError as exc:
+        raise UserError(f"{path}: cannot read mesh ({exc.strerror or exc})") from None
+    if suffix == ".obj":
+        faces = (ln.split() for ln in lines if ln.startswith("f ") or ln.startswith("f\t"))
+        for k, tok in enumerate(faces):
+            if len(tok) != 4:
+                _not_triangles(str(path), k, len(tok) - 1)
+        return
+    rows = [ln.split("#")[0].split() for ln in lines]
+    rows = [r for r in rows if r]
+    if not rows or not rows[0][0].upper().endswith("OFF"):
+        return
+    head = rows[0][1:] if len(rows[0]) > 1 else (rows[1] if len(rows) > 1 else [])
+    start = 1 if len(rows[0]) > 1 else 2
+    try:
+        nv, nf = int(head[0]), int(head[1])
+    except (IndexError, ValueError):
+        return          # trimesh reports a malformed header
+    for k, r in enumerate(rows[start + nv:start + nv + nf]):
+        if r[0] != "3":
+            _not_triangles(str(path), k, r[0])
 
 
 def check_mesh_arrays(V: np.ndarray, F: np.ndarray, where: str) -> None:
@@ -127,7 +302,8 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
 
     ``path`` must not exist, or be an empty directory (``allow_existing_empty``), unless
     ``overwrite`` is set, in which case an existing directory is replaced only after the new one
-    is complete. On failure nothing is left behind.
+    is complete. On failure nothing is left behind; a temporary that a killed process (SIGKILL, power
+    loss) left is removed by the next build of the same ``path`` (its name holds the writer's pid).
     """
     path = Path(path)
     if path.exists():
@@ -138,7 +314,8 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
     path.parent.mkdir(parents=True, exist_ok=True)
     if not os.access(path.parent, os.W_OK):
         raise UserError(f"{path.parent}: output folder is not writable")
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent))
+    _remove_stale_temporaries(path)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent))
     try:
         yield tmp
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp creates 0700; give the usual folder mode
@@ -153,6 +330,20 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def _remove_stale_temporaries(path: Path) -> None:
+    """Remove ``.<name>.<pid>.*.tmp`` siblings of ``path`` whose writer process no longer runs."""
+    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
+        pid = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            os.kill(int(pid), 0)
+        except ProcessLookupError:
+            shutil.rmtree(tmp, ignore_errors=True)
+        except (PermissionError, OverflowError):
+            pass            # alive under another user, or not a pid: leave it
 
 
 @contextlib.contextmanager

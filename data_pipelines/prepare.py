@@ -54,10 +54,10 @@ class RunningStats:
         return self.mean.astype(np.float32), std.astype(np.float32), int(zero.sum())
 
 
-def select_parts(labels, names: list[str], parts) -> tuple[np.ndarray | None, list[str]]:
+def select_parts(labels, names: list[str], parts, labels_file=None) -> tuple[np.ndarray | None, list[str]]:
     """Apply ``dataset.parts``: keep the labels when they already have that many parts, or merge
     hands into arms and feet into legs (10 → 6 body parts). Labels are renumbered 0..P-1 in the
-    order of their old values."""
+    order of their old values. ``labels_file`` (``dataset.labels``) is named in errors."""
     if parts is None:
         return labels, names
     if labels is None:
@@ -81,8 +81,11 @@ def select_parts(labels, names: list[str], parts) -> tuple[np.ndarray | None, li
             merged[labels == i] = j
         used = [int(u) for u in np.unique(merged)]
         if len(used) != parts:
-            raise UserError(f"dataset.parts={parts}: the labels define {len(np.unique(labels))} parts "
-                            f"({', '.join(names[i] for i in np.unique(labels))}) and cannot be merged into {parts}")
+            raise UserError(f"dataset.parts={parts}: the labels{' in ' + str(labels_file) if labels_file else ''} define "
+                            f"{len(np.unique(labels))} parts ({', '.join(names[i] for i in np.unique(labels))}) and "
+                            f"cannot be merged into {parts} (only hands into arms and feet into legs are merged, by "
+                            "dataset.part_names); use dataset.parts=null to keep them all, or a labels file with "
+                            f"{parts} parts")
         labels = merged
     remap = np.full(max(used) + 1, -1, dtype=np.int64)
     remap[used] = np.arange(len(used))
@@ -132,7 +135,8 @@ def prepare(cfg) -> Path:
 
     source = open_source(ds)
     try:
-        labels, part_names = select_parts(source.labels, source.part_names, ds.get("parts"))
+        labels, part_names = select_parts(source.labels, source.part_names, ds.get("parts"),
+                                          ds.get("labels") if source_kind != "synthetic" else None)
         mesh_io.check_mesh_arrays(source.template_V, source.F, f"{source.name} template")
         splits = make_splits(source, ds)
         subset = None

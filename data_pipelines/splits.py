@@ -93,7 +93,11 @@ def runs_test(sequence, frame, seed: int, run_length: int = 10, fraction: float 
 
 
 def sequences_test(sequence, seed: int, fraction: float = 0.1) -> np.ndarray:
-    """Seeded sequence-level split: shuffled whole sequences go to test until ``fraction`` is reached."""
+    """Seeded sequence-level split: whole sequences, in a seeded shuffle, go to test while the count is
+    below ``round(fraction·N)``; as in ``runs_test`` a sequence is taken only when it brings the count at
+    least as close to the target, so a long sequence does not overshoot it (the count ends within half
+    a sequence of the target; if every sequence is longer than twice the target, the test set is the
+    shortest one). At least one sequence stays in training."""
     sequence = np.asarray(sequence, dtype=np.int64)
     if not 0 < fraction < 1:
         raise UserError(f"dataset.test_fraction={fraction}: must lie in (0, 1)")
@@ -104,11 +108,15 @@ def sequences_test(sequence, seed: int, fraction: float = 0.1) -> np.ndarray:
     target = max(1, int(round(fraction * len(sequence))))
     rng = np.random.default_rng(seed)
     chosen, count = [], 0
-    for k in rng.permutation(len(uniq)):
+    perm = rng.permutation(len(uniq))
+    for k in perm:
         if count >= target or len(chosen) == len(uniq) - 1:
             break
-        chosen.append(uniq[k])
-        count += int(counts[k])
+        if count + int(counts[k]) - target <= target - count:
+            chosen.append(uniq[k])
+            count += int(counts[k])
+    if not chosen:          # every sequence is over twice the target: the shortest (first in the shuffle)
+        chosen.append(uniq[perm[np.argmin(counts[perm])]])
     return np.isin(sequence, np.asarray(chosen, dtype=np.int64))
 
 

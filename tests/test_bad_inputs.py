@@ -266,8 +266,19 @@ def case_report_two_runs_one_row(tmp):
 
 CASES: dict[str, Case] = {
     "wrong_vertex_count": Case("prepare (COMA)", "a mesh with 40 vertices, template has 42",
-        lambda t: _coma(t, lambda p: write_ply_file(p, *[a[:n] for a, n in zip(small_template(), (40, 5))])),
-        r"\.ply: field 'vertex' has 40 vertices, the template has 42"),
+        lambda t: _coma(t, lambda p: write_ply_file(p, small_template()[0][:40],
+                                                    small_template()[1][(small_template()[1] < 40).all(axis=1)])),
+        r"\.ply: field 'vertex' has 40 vertices, the template has 42 \(first mesh .*\); every mesh must have"),
+    "other_triangles": Case("prepare (COMA)", "a mesh with the template's vertices but 4 faces fewer",
+        lambda t: _coma(t, lambda p: write_ply_file(p, small_template()[0], small_template()[1][:-4])),
+        r"\.ply: field 'face' holds other triangles than the template's \(76 faces, the template 80"),
+    "truncated_face_block": Case("prepare (COMA)", "a binary .ply cut short in its face block",
+        lambda t: _coma(t, lambda p: (write_ply_file(p, *small_template()), p.write_bytes(p.read_bytes()[:-9]))),
+        r"\.ply: truncated PLY file \(\d+ bytes, face block needs \d+\)"),
+    "quad_template": Case("parameterize", "an .obj template with a quad face (never triangulated silently)",
+        lambda t: (_param(t, name="quad.obj"), (t / "quad.obj").write_text(
+            "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nf 1 2 5\nf 1 2 3 4\n"))[0],
+        r"quad\.obj: field 'face' is not triangular \(face 1 has 4 vertices\); triangulate the mesh first"),
     "nan_vertices": Case("prepare (COMA)", "a mesh with an Inf coordinate",
         lambda t: _coma(t, lambda p: write_ply_file(p, np.where(np.arange(42)[:, None] == 3, np.inf, small_template()[0]), small_template()[1])),
         r"\.ply: field 'vertex' has non-finite \(NaN/Inf\) coordinates"),

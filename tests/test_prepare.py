@@ -203,7 +203,8 @@ def test_prepare_dfaust_sequences_labels(tmp_path):
     (key, digest), = m["provenance"]["inputs_sha256"].items()
     assert key.endswith("df/registrations_f.hdf5") and len(digest) == 64
     # parts=10 cannot come from 6 labels
-    with pytest.raises(UserError, match="dataset.parts=10"):
+    with pytest.raises(UserError, match=r"dataset.parts=10: the labels in .*labels.npy define 6 parts .*"
+                                         r"use dataset.parts=null"):
         run(tmp_path, *args, "dataset.parts=10")
     # runs split on DFAUST
     p = load_prepared(run(tmp_path, *args, "dataset.split=runs"))
@@ -244,7 +245,7 @@ def test_bad_inputs_leave_nothing(tmp_path):
     assert {f.name: f.read_bytes() for f in good.iterdir()} == before
     assert leftovers(prepared_dir) == []
     # vertex count differs from the template
-    write_ply_file(tmp_path / "coma" / rels[-1], V[:40], F[:5])
+    write_ply_file(tmp_path / "coma" / rels[-1], V[:40], F[(F < 40).all(axis=1)])
     with pytest.raises(UserError, match="has 40 vertices, the template has 42"):
         run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "paths.prepared=${paths.data}/x")
     assert not (tmp_path / "data" / "x").exists() and leftovers(tmp_path / "data") == []
@@ -321,3 +322,26 @@ def test_prepare_real_synthetic_tiny(tmp_path, name):
         q = prepared_mod.PreparedDataset(root=out, manifest={**p.manifest, "source": "coma"}, template_V=p.template_V,
                                          F=p.F, labels=None, mean=p.mean, std=p.std)
         dense_ground_truth(q, "test", fid, bary)
+
+
+def test_a_killed_builds_temporary_is_removed_by_the_next_build(tmp_path):
+    """atomic_dir: a temporary left by a writer that was killed (SIGKILL: no cleanup ran) is removed
+    when the same folder is built again; one whose writer still runs is left alone."""
+    import os
+    import subprocess
+    import sys
+
+    from data_pipelines.mesh_io import atomic_dir
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    stale = tmp_path / f".coma-full.{dead.pid}.abc123.tmp"
+    live = tmp_path / f".coma-full.{os.getppid()}.def456.tmp"
+    other = tmp_path / f".coma-small.{dead.pid}.x.tmp"
+    for d in (stale, live, other):
+        (d / "train.npy").parent.mkdir(parents=True)
+        (d / "train.npy").write_bytes(b"partial")
+    with atomic_dir(tmp_path / "coma-full") as out:
+        (out / "manifest.json").write_text("{}")
+    assert not stale.exists() and live.exists() and other.exists()
+    assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == ["coma-full"]

@@ -12,7 +12,7 @@ from omegaconf import OmegaConf
 
 from data_pipelines.errors import UserError
 from data_pipelines.sources import open_source
-from data_pipelines.sources.coma import ply_vertices
+from data_pipelines.mesh_io import parse_ply, read_mesh
 
 SUBJECTS = ["FaceTalk_170725_00137_TA", "FaceTalk_170728_03272_TA", "FaceTalk_170731_00024_TA"]
 EXPRESSIONS = ["bareteeth", "cheeks_in"]
@@ -124,19 +124,49 @@ def test_coma_sorted_order_and_values(tmp_path):
 def test_ply_reader_variants(tmp_path):
     V, F = small_template()
     write_ply_file(tmp_path / "d.ply", V, F, vertex_type="double")
-    Vd, n = ply_vertices((tmp_path / "d.ply").read_bytes(), "d.ply")
+    Vd, Fd = parse_ply((tmp_path / "d.ply").read_bytes(), "d.ply")
     np.testing.assert_array_equal(Vd, V)
+    np.testing.assert_array_equal(Fd, F)
     write_ply_file(tmp_path / "a.ply", V, F, ascii=True)
-    Va, _ = ply_vertices((tmp_path / "a.ply").read_bytes(), "a.ply")
+    Va, Fa = parse_ply((tmp_path / "a.ply").read_bytes(), "a.ply")
     np.testing.assert_array_equal(Va, V)
+    np.testing.assert_array_equal(Fa, F)
     with pytest.raises(UserError, match="malformed ASCII"):
-        ply_vertices((tmp_path / "a.ply").read_bytes()[:400], "a.ply")
+        parse_ply((tmp_path / "a.ply").read_bytes()[:400], "a.ply")
     # vertex element after the face element → None (trimesh fallback)
     odd = b"ply\nformat ascii 1.0\nelement face 0\nproperty list uchar int vertex_indices\nelement vertex 0\nproperty float x\nend_header\n"
-    assert ply_vertices(odd, "odd.ply") is None
+    assert parse_ply(odd, "odd.ply") is None
     data = (tmp_path / "d.ply").read_bytes()
     with pytest.raises(UserError, match="truncated"):
-        ply_vertices(data[:200], "d.ply")
+        parse_ply(data[:200], "d.ply")
+    # cut short in the face block (the vertex block whole), binary and ASCII
+    with pytest.raises(UserError, match=r"d.ply: truncated PLY file \(\d+ bytes, face block needs"):
+        parse_ply(data[:-7], "d.ply")
+    text = (tmp_path / "a.ply").read_bytes()
+    with pytest.raises(UserError, match=r"a.ply: truncated ASCII PLY face block"):
+        parse_ply(text[:text.rindex(b"\n3 ", 0, len(text) - 2)], "a.ply")
+    # extra vertex properties (normals, uchar colours) in another order, faces with a scalar after the list
+    rec = np.zeros(len(V), dtype=[("nx", "<f4"), ("z", "<f4"), ("red", "u1"), ("x", "<f4"), ("y", "<f4")])
+    rec["x"], rec["y"], rec["z"] = V.T
+    frec = np.zeros(len(F), dtype=[("n", "u1"), ("i", "<u4", (3,)), ("flag", "u1")])
+    frec["n"], frec["i"] = 3, F
+    head = (f"ply\nformat binary_little_endian 1.0\nelement vertex {len(V)}\nproperty float nx\nproperty float z\n"
+            f"property uchar red\nproperty float x\nproperty float y\nelement face {len(F)}\n"
+            "property list uchar uint vertex_indices\nproperty uchar flag\nend_header\n").encode()
+    Vx, Fx = parse_ply(head + rec.tobytes() + frec.tobytes(), "x.ply")
+    np.testing.assert_array_equal(Vx, V.astype(np.float32).astype(np.float64))
+    np.testing.assert_array_equal(Fx, F)
+    # quads are refused, never triangulated (face order is part of the template)
+    quad = b"ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\n" \
+           b"element face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n"
+    with pytest.raises(UserError, match=r"q.ply: field 'face' is not triangular \(face 0 has 4 vertices\)"):
+        parse_ply(quad, "q.ply")
+    (tmp_path / "q.obj").write_text("v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3\nf 1 3 4 2\n")
+    with pytest.raises(UserError, match=r"q.obj: field 'face' is not triangular \(face 1 has 4 vertices\)"):
+        read_mesh(tmp_path / "q.obj")
+    (tmp_path / "q.off").write_text("OFF\n4 1 0\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n")
+    with pytest.raises(UserError, match=r"q.off: field 'face' is not triangular"):
+        read_mesh(tmp_path / "q.off")
 
 
 def test_coma_ascii_file_and_template_file(tmp_path):
@@ -159,7 +189,7 @@ def test_coma_bad_inputs(tmp_path):
     rels = write_coma(tmp_path / "c", frames=2)
     V, F = small_template()
     bad = tmp_path / "c" / rels[5]
-    write_ply_file(bad, V[:-2], F[:10])
+    write_ply_file(bad, V[:-2], F[(F < len(V) - 2).all(axis=1)])
     src = open_source(cfg(source="coma", root=str(tmp_path / "c")))
     with pytest.raises(UserError, match=f"{bad.name}: field 'vertex' has {len(V) - 2} vertices, the template has {len(V)}"):
         src.read(np.arange(len(src)))
@@ -168,6 +198,26 @@ def test_coma_bad_inputs(tmp_path):
     write_ply_file(bad, Vn, F)
     with pytest.raises(UserError, match=f"{bad.name}: .*non-finite"):
         src.read(np.arange(len(src)))
+    # a later frame cut short in its face block, or with other triangles: refused, naming it
+    write_ply_file(bad, V, F)
+    bad.write_bytes(bad.read_bytes()[:-5])
+    with pytest.raises(UserError, match=f"{bad.name}: truncated PLY file .*face block needs"):
+        src.read(np.arange(len(src)))
+    write_ply_file(bad, V, F[:-4])
+    with pytest.raises(UserError, match=f"{bad.name}: field 'face' holds other triangles than the template's"):
+        src.read(np.arange(len(src)))
+    write_ply_file(bad, V, np.roll(F[::-1], 1, axis=1))     # the same triangles, reordered and rotated: fine
+    assert src.read(np.arange(len(src))).shape[0] == len(src)
+    # the first file is read by the same reader: the same message for the same fault
+    first = tmp_path / "c" / rels[0]
+    write_ply_file(first, V, F)
+    first.write_bytes(first.read_bytes()[:-5])
+    with pytest.raises(UserError, match=f"{first.name}: truncated PLY file .*face block needs"):
+        open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    write_ply_file(first, V, F)
+    # macOS resource forks (._*.ply) are not meshes: skipped, as the peers' glob skips them
+    (first.parent / ("._" + first.name)).write_bytes(b"\x00\x05\x16\x07")
+    assert open_source(cfg(source="coma", root=str(tmp_path / "c"))).ids == rels
 
 
 # ------------------------------------------------------------------------------------------- DFAUST
@@ -230,6 +280,16 @@ def test_dfaust_bad_inputs(tmp_path):
     s = open_source(dcfg(tmp_path / "vc"))
     with pytest.raises(UserError, match=f"key '50099_hips' has {len(V) - 1} vertices, the template has {len(V)}"):
         s.read(np.arange(len(s)))
+    # faces out of range in the first of two files: that file is named, not the good one; 1-based hinted
+    write_dfaust(tmp_path / "two")
+    write_dfaust(tmp_path / "two", name="registrations_m.hdf5", seqs={"50002_hips": 3})
+    with h5py.File(tmp_path / "two" / "registrations_f.hdf5", "a") as h:
+        del h["faces"]
+        h["faces"] = (F + 1).astype(np.int32)
+    with pytest.raises(UserError, match=r"registrations_f.hdf5: key 'faces' indexes vertex 42 outside 0..41 \(1-based\?"):
+        two = dcfg(tmp_path / "two")
+        two.files = ["registrations_m.hdf5", "registrations_f.hdf5"]
+        open_source(two)
     # NaN frame
     write_dfaust(tmp_path / "nan")
     with h5py.File(tmp_path / "nan" / "registrations_f.hdf5", "a") as h:

@@ -69,8 +69,18 @@ def test_sequences_split_whole_sequences():
     m = splits.sequences_test(sequence, seed=1)
     for s in np.unique(sequence):
         assert m[sequence == s].all() or not m[sequence == s].any()
-    assert 0.1 * len(sequence) <= m.sum() < 0.1 * len(sequence) + 60
+    assert abs(m.sum() - 0.1 * len(sequence)) <= 60 / 2          # within half the longest sequence
     assert np.array_equal(m, splits.sequences_test(sequence, seed=1))
+    # few long sequences: no overshoot to twice the fraction (9 sequences of 521 frames, as in a user's
+    # small DFAUST subset); every seed lands within half a sequence of the 52-frame target
+    sequence, _ = _seqs([114, 40, 60, 55, 62, 48, 50, 45, 47])
+    for seed in range(20):
+        n_test = splits.sequences_test(sequence, seed=seed).sum()
+        assert abs(n_test - 52) <= 114 / 2 and n_test <= 52 + 57, (seed, n_test)
+    # every sequence longer than twice the target: the shortest one
+    sequence, _ = _seqs([300, 200, 250])
+    m = splits.sequences_test(sequence, seed=0)
+    assert m.sum() == 200
     with pytest.raises(UserError, match="at least 2 sequences"):
         splits.sequences_test(np.zeros(10, np.int64), seed=0)
 

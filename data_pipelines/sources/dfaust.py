@@ -63,10 +63,6 @@ class DfaustSource(MeshSource):
                 if f.ndim != 2 or f.shape[1] != 3 or not np.issubdtype(f.dtype, np.integer) and not np.issubdtype(f.dtype, np.floating):
                     raise UserError(f"{p}: key 'faces' has shape {f.shape} dtype {f.dtype}, expected (F, 3) integers")
                 f = f.astype(np.int64)
-                if F is None:
-                    F = f
-                elif not np.array_equal(F, f):
-                    raise UserError(f"{p}: key 'faces' differs from {files[0]}'s (the files must share one topology)")
                 keys = sorted(k for k in h.keys() if k != "faces")
                 if not keys:
                     raise UserError(f"{p}: no '<subject>_<sequence>' datasets found")
@@ -82,8 +78,16 @@ class DfaustSource(MeshSource):
                     seq_loc.append((fi, k))
                     seq_names.append(k)
                     seq_len.append(int(shape[2]))
-            if F.size and (F.min() < 0 or F.max() >= first_key[2]):
-                raise UserError(f"{files[0]}: key 'faces' indexes vertex {int(F.max())} outside 0..{first_key[2] - 1}")
+                # this file's faces against its own vertices first, so a bad file is the one named
+                nv = int(h[keys[0]].shape[0])
+                if f.size and (f.min() < 0 or f.max() >= nv):
+                    hint = " (1-based? DFAUST's are 0-based)" if f.min() == 1 and f.max() == nv else ""
+                    bad = int(f.max()) if f.max() >= nv else int(f.min())
+                    raise UserError(f"{p}: key 'faces' indexes vertex {bad} outside 0..{nv - 1}{hint}")
+                if F is None:
+                    F = f
+                elif not np.array_equal(F, f):
+                    raise UserError(f"{p}: key 'faces' differs from {files[0]}'s (the files must share one topology)")
             template = require(ds, "template") if has(ds, "template") else None
             if template:
                 tpath = Path(str(template)).expanduser()

@@ -28,7 +28,8 @@ class NpySource(MeshSource):
         tname = require(ds, "template") if has(ds, "template") else None
         tpath = Path(str(tname)).expanduser() if tname else root / "template.obj"
         if not tpath.is_file():
-            raise UserError(f"{tpath}: template mesh not found (dataset.template)")
+            raise UserError(f"{tpath}: template mesh not found (dataset.template, or template.obj in dataset.root={root})"
+                            if not tname else f"{tpath}: template mesh not found (dataset.template)")
         template_V, F = mesh_io.read_mesh(tpath)
         arrays, paths, given, ids, seq = [], [], [], [], []
         for si, name in enumerate(FILES):
