@@ -54,6 +54,11 @@ def _degenerate_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     return np.flatnonzero(rep | ~(dbl > 1e-14 * e2) | (e2 == 0))
 
 
+def _id_map(ids: np.ndarray | None):
+    """local index array → the ids an error names (``ids[local]``; the local ones when ``ids`` is None)."""
+    return (lambda a: np.asarray(a)) if ids is None else (lambda a: np.asarray(ids)[np.asarray(a, dtype=np.int64)])
+
+
 def _edges(F: np.ndarray):
     """Directed half-edges (3m,2), their undirected edge id (3m,), the unique undirected edges."""
     he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])  # half-edge of corner k: F[k]→F[k+1]
@@ -72,14 +77,17 @@ def euler_characteristic(F: np.ndarray, n_vertices: int | None = None) -> int:
     return nv - len(uniq) + len(F)
 
 
-def boundary_loops(F: np.ndarray, n_vertices: int, where: str = "mesh") -> list[np.ndarray]:
+def boundary_loops(F: np.ndarray, n_vertices: int, where: str = "mesh",
+                   vertex_ids: np.ndarray | None = None) -> list[np.ndarray]:
     """Boundary loops of an edge-manifold, consistently oriented mesh, in boundary half-edge order.
 
     A boundary half-edge is a face half-edge (i → j) whose reverse (j → i) is in no face; each loop
     follows these half-edges (loop[k] → loop[k+1] is a face half-edge). Loops start at their smallest
     vertex id and are sorted by it. Raises ``UserError`` if a vertex starts two boundary half-edges
-    (non-manifold boundary vertex).
+    (non-manifold boundary vertex). ``vertex_ids``: the ids errors name (a part's template ids; default
+    the local ones).
     """
+    vid = _id_map(vertex_ids)
     F = np.asarray(F, dtype=np.int64)
     he = np.concatenate([F[:, [0, 1]], F[:, [1, 2]], F[:, [2, 0]]])
     n = int(n_vertices)
@@ -90,7 +98,7 @@ def boundary_loops(F: np.ndarray, n_vertices: int, where: str = "mesh") -> list[
         return []
     starts, cnt = np.unique(bnd[:, 0], return_counts=True)
     if (cnt > 1).any():
-        raise UserError(f"{where}: boundary loop is not simple: it touches itself or another loop (pinched) at vertices {_ids(starts[cnt > 1])}")
+        raise UserError(f"{where}: boundary loop is not simple: it touches itself or another loop (pinched) at vertices {_ids(vid(starts[cnt > 1]))}")
     nxt = np.full(n, -1, dtype=np.int64)
     nxt[bnd[:, 0]] = bnd[:, 1]
     seen = np.zeros(n, dtype=bool)
@@ -103,7 +111,7 @@ def boundary_loops(F: np.ndarray, n_vertices: int, where: str = "mesh") -> list[
         v = nxt[s]
         while v != s:
             if v < 0 or seen[v]:
-                raise UserError(f"{where}: boundary at vertex {int(v)} does not close into a loop")
+                raise UserError(f"{where}: boundary at vertex {int(vid(np.array([v]))[0])} does not close into a loop")
             seen[v] = True
             loop.append(v)
             v = nxt[v]
@@ -111,18 +119,22 @@ def boundary_loops(F: np.ndarray, n_vertices: int, where: str = "mesh") -> list[
     return loops
 
 
-def check_part_topology(F: np.ndarray, n_vertices: int, where: str) -> tuple[int, list[np.ndarray]]:
+def check_part_topology(F: np.ndarray, n_vertices: int, where: str, vertex_ids: np.ndarray | None = None,
+                        face_ids: np.ndarray | None = None) -> tuple[int, list[np.ndarray]]:
     """Check one part (local indices) for manifoldness/orientation; return (χ, boundary loops).
 
     Edge-manifold: each undirected edge used by ≤ 2 faces. Orientation: an edge used by 2 faces
     appears once in each direction. Vertex-manifold: the faces around each vertex form one fan
-    (components of the corner graph linked across interior edges, counted per vertex).
+    (components of the corner graph linked across interior edges, counted per vertex). Errors name
+    ``vertex_ids[i]`` / ``face_ids[f]`` (a part's template vertex and face ids) where given, so a user
+    finds them in the file; the local ids otherwise.
     """
+    vid, fid = _id_map(vertex_ids), _id_map(face_ids)
     F = np.asarray(F, dtype=np.int64)
     m = len(F)
     he, inv, uniq, counts = _edges(F)
     if (counts > 2).any():
-        bad = uniq[counts > 2]
+        bad = vid(uniq[counts > 2])
         raise UserError(f"{where}: non-manifold edges (used by more than 2 faces) at vertex pairs "
                         + "; ".join(f"({int(a)}, {int(b)})" for a, b in bad[:_MAX_IDS]))
     # orientation: duplicated directed half-edge
@@ -131,7 +143,7 @@ def check_part_topology(F: np.ndarray, n_vertices: int, where: str) -> tuple[int
     if (kc > 1).any():
         dup = np.isin(key, uk[kc > 1])
         faces = np.unique(np.flatnonzero(dup) % m)
-        raise UserError(f"{where}: inconsistent face orientation (an edge is used twice in the same direction) at faces {_ids(faces)}")
+        raise UserError(f"{where}: inconsistent face orientation (an edge is used twice in the same direction) at faces {_ids(fid(faces))}")
     # vertex manifoldness: corner graph. Corner c = (face f, slot k) ↔ vertex F[f,k].
     # Half-edge row r = k*m + f goes F[f,k] → F[f,(k+1)%3]; interior edge joins two half-edges.
     order = np.argsort(inv, kind="stable")
@@ -161,11 +173,11 @@ def check_part_topology(F: np.ndarray, n_vertices: int, where: str) -> tuple[int
         he_b = he[~np.isin(he[:, 0] * n_vertices + he[:, 1], he[:, 1] * n_vertices + he[:, 0])]
         pinched = np.intersect1d(bad, he_b[:, 0])
         if len(pinched):
-            raise UserError(f"{where}: boundary loop is not simple: it touches itself or another loop (pinched) at vertices {_ids(pinched)}; "
+            raise UserError(f"{where}: boundary loop is not simple: it touches itself or another loop (pinched) at vertices {_ids(vid(pinched))}; "
                             "a hole must be bounded by a simple loop — remove the faces between the touching parts or split there")
-        raise UserError(f"{where}: non-manifold vertices (faces around them form more than one fan) at vertices {_ids(bad)}")
+        raise UserError(f"{where}: non-manifold vertices (faces around them form more than one fan) at vertices {_ids(vid(bad))}")
     chi = n_vertices - len(uniq) + m
-    loops = boundary_loops(F, n_vertices, where)
+    loops = boundary_loops(F, n_vertices, where, vertex_ids)
     return chi, loops
 
 
@@ -263,7 +275,7 @@ def split_parts(V, F, labels=None, names: Sequence[str] | Mapping[int, str] | No
             nc, _ = connected_components(inc @ inc.T, directed=False)
             if nc > 1:
                 raise UserError(f"{pwhere}: faces form {nc} connected pieces; a part must be one piece")
-        chi, loops = check_part_topology(lf, len(verts), pwhere)
+        chi, loops = check_part_topology(lf, len(verts), pwhere, verts, tf)
         b = len(loops)
         g2 = 2 - chi - b
         if g2 != 0:

@@ -126,3 +126,22 @@ def test_split_speed_40k(capsys):
     assert len(parts) == 1 and parts[0].euler == 2
     with capsys.disabled():
         print(f"\n[topology] split_parts on {len(V)} vertices: {dt:.3f} s")
+
+
+def test_errors_in_a_later_part_name_template_ids():
+    """A part's topology errors name the ids of the file (template vertex and face ids), not the
+    part-local rows: the second component's flipped face and non-manifold edge are found where the
+    message says."""
+    Va, Fa = ico(1)
+    Vb, Fb = ico(1, (3, 0, 0))
+    V, F = np.vstack([Va, Vb]), np.vstack([Fa, Fb + len(Va)])
+    Ff = F.copy()
+    bad_face = len(Fa) + 7
+    Ff[bad_face] = Ff[bad_face, ::-1]
+    msg = _err(V, Ff, "inconsistent face orientation")
+    assert f"part 1 (component1): inconsistent face orientation" in msg and str(bad_face) in msg
+    assert "at faces 7," not in msg and not msg.endswith("faces 7")
+    a, b = sorted(F[len(Fa), :2])
+    V2 = np.vstack([V, [[3.0, 0, 3.0]]])
+    msg = _err(V2, np.vstack([F, [[a, b, len(V)]]]), "non-manifold edges")
+    assert f"({a}, {b})" in msg and a >= len(Va)
