@@ -150,8 +150,8 @@ def claims_frame(comparisons: pd.DataFrame, cfg: CompareConfig = CompareConfig()
             final = f"inconclusive: {', '.join(reasons)}; {stats[len('inconclusive: '):]}"
         else:
             final = f"inconclusive: {', '.join(reasons)}"
-        conv = "n/a (timing)" if c.metric == "time_s" else ("yes" if not not_conv and not undecided else
-                                                          ("no: " + ", ".join(not_conv + undecided)))
+        conv = ("n/a (timing)" if c.metric == "time_s" else "n/a (no runs)" if not len(sel) else
+                "yes" if not not_conv and not undecided else "no: " + ", ".join(not_conv + undecided))
         out.append({
             "claim": c.key, "verdict": final, "statistics": stats,
             "profile": ", ".join(profiles), "seeds": ", ".join(map(str, seeds)),

@@ -342,7 +342,8 @@ def write_comparisons(df: pd.DataFrame, out_dir: Path, cfg: CompareConfig = Comp
         "over the timing repeats); `CI over seeds` = t interval of the per-seed mean differences (n/a for one "
         "seed). Super-resolution: every method sees the same input subsets (`subsets` draws per mesh and "
         "point count). † = a run still improving (not converged, see learning_curves.png). Verdict: "
-        f"`{A_BETTER}` / `{B_BETTER}` when the CI excludes 0, else `{NO_DIFF}`.\n",
+        f"`{A_BETTER}` / `{B_BETTER}` when the bootstrap CI (`{int(cfg.level * 100)} % CI`) excludes 0, else "
+        f"`{NO_DIFF}`; the CI over seeds is shown beside it, not used (with few seeds it is wide).\n",
     ]
     for (ds, task), g in df.groupby(["dataset", "task"], sort=False):
         md.append(f"## {ds} — {task.replace('_', '-')}\n")

@@ -441,13 +441,35 @@ def sphere_map_comparison(out_root: Path):
     return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")
 
 
-def report_comparisons(runs: Sequence[Run], out_root: Path, cfg) -> tuple[list[Path], Any]:
-    """tables/comparisons.{csv,md}, claims.{csv,md}, plots/learning_curves.{png,pdf} (issue 10)."""
+def published_dir(run: Run, out_root: Path) -> str:
+    """Where git holds ``run``'s metrics: ``<out_root>/runs/<task>/<dataset>/<method>`` (the train stage's
+    copy, ``benchmarks/stages/launch.py`` ``publish_metrics``) when its metrics.json is the run's byte for
+    byte, the run's own folder when that already lies under ``<out_root>/runs`` (a report regenerated
+    from the published runs), else '' (a run that only exists in the local ``runs/``)."""
+    src = Path(run.run_dir)
+    root = Path(out_root) / "runs"
+    try:
+        src.resolve().relative_to(root.resolve())
+        return str(src)
+    except ValueError:
+        pass
+    dst = root / run.task / run.dataset / run.method
+    a, b = src / "metrics.json", dst / "metrics.json"
+    return str(dst) if a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes() else ""
+
+
+def report_comparisons(runs: Sequence[Run], out_root: Path, cfg, published_root: Path | None = None) -> tuple[list[Path], Any]:
+    """tables/comparisons.{csv,md}, claims.{csv,md}, plots/learning_curves.{png,pdf} (issue 10), written
+    under ``out_root``; ``published_root``: the results folder whose ``runs/`` holds the published copies
+    (default ``out_root``)."""
     from benchmarks import claims, comparisons, curves, plots_compare
 
     records = [comparisons.load_run(Path(r.run_dir), r.metrics, {"task": r.task, "dataset": r.dataset, "method": r.method})
                for r in runs if r.metrics is not None]
     comp = comparisons.comparisons_frame(records, cfg)
+    pub = {str(r.run_dir): published_dir(r, published_root or out_root) for r in runs}
+    for side in ("a", "b"):
+        comp[f"{side}_published"] = [pub.get(str(x), "") for x in comp[f"{side}_run"]]
     written = comparisons.write_comparisons(comp, Path(out_root) / "tables", cfg)
     written += claims.write_claims(claims.claims_frame(comp, cfg), out_root, cfg)
     lc = []
@@ -487,6 +509,8 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
 
     recon = collect_runs(records, RECONSTRUCTION, datasets, strict)
     sr = collect_runs(records, SUPER_RESOLUTION, datasets, strict)
+    # the profile (and variant) labels of the runs: the README and the quality table carry them
+    labels = sorted({tables.profile_name(r.metrics) for r in [*recon, *sr] if r.metrics} - {""})
     counts, missing_p = {}, []
     for ds in datasets:
         g = _group_dir(records, ds)
@@ -502,14 +526,19 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
         raise UserError(f"parameter counts missing: {', '.join(missing_p)} (run `dvc repro count_params` or "
                         "`python -m benchmarks.params dataset=<d> profile=<p>`, or pass --allow-missing)")
 
-    written += tables.write_table1(tables.table1_frame(recon), tab)
+    # out_root, not stage: the published copies are the train stages' (already in place)
+    pub = {r.run_dir: published_dir(r, out_root) for r in [*recon, *sr]}
+    t1 = tables.table1_frame(recon)
+    t1["published"] = [pub.get(d, "") for d in t1["run_dir"]]
+    written += tables.write_table1(t1, tab)
     sr_df = tables.super_resolution_frame(sr)
+    sr_df["published"] = [pub.get(d, "") for d in sr_df["run_dir"]]
     written += tables.write_super_resolution(sr_df, tab)
     # paired comparisons + claims + learning curves; the SR and ablation figures plot the same paired numbers
     from benchmarks import plots_compare
     from benchmarks.comparisons import CompareConfig
 
-    more, comp = report_comparisons([*recon, *sr], stage, compare or CompareConfig())
+    more, comp = report_comparisons([*recon, *sr], stage, compare or CompareConfig(), published_root=out_root)
     written += more
     written += plots_compare.plot_paired(comp, "sis_local", ["bci"], fig / "super_resolution",
                                          "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
@@ -563,10 +592,11 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
                 print(f"warning: {ds} left out of the spherical figure and quality table: {exc}")
         if items:
             written += plots.plot_spherical(items, fig / "spherical")
-            written += tables.write_quality(tables.quality_frame(quality), tab)
+            sources = [str(Path(data_root) / "sphere" / f"{ds}-{size or sizes[ds][0]}" / "quality.json") for ds in quality]
+            written += tables.write_quality(tables.quality_frame(quality), tab, ", ".join(labels), sources)
     if sweeps_root is not None:
         written += report_sweeps(sweeps_root, stage)
-    written.append(write_readme(stage, sphere_map_sentence(out_root)))
+    written.append(write_readme(stage, readme_text(out_root, labels, sphere_map_sentence(out_root))))
     return written
 
 
@@ -582,13 +612,13 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 
 | file | what it shows | made by |
 |---|---|---|
-| `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them | `report` stage, from `runs/<profile>/<dataset>-<size>/reconstruction/<method>/seed<k>/metrics.json` (every run found there) |
+| `tables/table1.{csv,md,tex}` | Table I, reconstruction: per dataset × method (LSA-small, FeaStNet, TDeform, SIS) the test-set mean L2 error (mm, ± 95 % CI over test meshes), dense L2 against the continuous ground truth, test-set inference time (s), decoder parameters, ✓/✗ arbitrary resolution, and the paper's values beside them (CSV: `l2_mm_median`, `l2_mm_std` of a multi-seed run are its seeds' values averaged) | `report` stage, from `runs/<profile>/<dataset>-<size>/reconstruction/<method>/seed<k>/metrics.json` (every run found there) |
 | `tables/super_resolution.{csv,md,tex}` | super-resolution L2 (mm) per dataset × method (SIS local, SIS w/o fusion, BCI) × input points (500, 1000, 1500 nominal) | `report` stage, from `runs/<profile>/<dataset>-<size>/super_resolution/<method>/seed<k>/metrics.json` |
 | `tables/comparisons.{csv,md}` | paired comparisons of the methods the paper compares (SIS vs LSA-small, FeaStNet, TDeform: L2 and inference time; SIS local vs BCI and vs SIS w/o fusion per input size): mean per-mesh difference A − B with its 95 % CI (paired bootstrap over test meshes, nested over seeds), the CI over seeds, and a verdict `A better` / `B better` / `no significant difference` | `report` stage (`benchmarks/comparisons.py`), settings in `conf/report.yaml` |
 | `claims.{csv,md}` | the paper's claims C1…C7 with the paper's evidence, ours (paired differences, profile, seeds, converged) and a verdict `reproduced` / `contradicted` / `inconclusive: <why>` | `report` stage (`benchmarks/claims.py`), from the comparisons |
 | `plots/learning_curves.{png,pdf}` | validation L2 per epoch of every trained run, one panel per dataset × task († = not converged) | `report` stage, from each run's DVCLive curves (`dvclive/`) |
 | `curves/<task>/<dataset>/<method>/seed<k>/*.tsv` | DVCLive learning curves (train_loss, val_l2_mm, lr, epoch_s per epoch): `dvc plots show` | the `train_*` stages |
-| `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from; column `sphere_map` (auto = the paper's conformal map, balanced = area-corrected); also the rows of the sphere-map comparison (`runs/sphere_map/` below) | `report` stage, from each run's `l2_mm_by_part` |
+| `tables/per_part.{csv,md}` | L2 (mm) per template part (head, eyes / torso, limbs) for every run: where each method's error comes from; column `sphere_map` (auto = the paper's conformal map, balanced = area-corrected){per_part_sphere_map} | `report` stage, from each run's `l2_mm_by_part` |
 | `tables/params.{csv,md}` | decoder / total parameter counts of every method against the scaled paper budget (±1 %), with the solved widths | `report` stage, from `runs/<profile>/<dataset>-<size>/params/params.json` (`count_params` stage: `python -m benchmarks.params`) |
 | `tables/parameterization_quality.{csv,md}` | spherical-map quality per closed part (flips, angle error, area distortion, centring, method, seconds) | `report` stage, from `data/sphere/<dataset>-<size>/quality.json` |
 | `plots/super_resolution.{png,pdf}` | L2 vs input points, SIS (local) vs BCI, one panel per dataset, and below it the paired difference with its CI and verdict (the numbers of `comparisons.csv`) | `report` stage |
@@ -596,12 +626,9 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/qualitative.{png,pdf}` | per-vertex error colour maps of test mesh 0, SIS (local) vs BCI, 1000 input points | `report` stage, from each run's `qualitative.npz` |
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
-| `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames; `dataset_synth_face.png` is generator 5 (lips rolled inward into the mouth, flared saddle neck, like COMA's template) | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
-| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | `sh benchmarks/studies/sphere_map.sh`, then `dvc repro -f report` (not a DVC stage) |
-| `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`), beside it `timing.json` (one seed) or `seed<k>/metrics.json`, `seed<k>/timing.json` (several), and a super-resolution run's `qualitative.npz`: with `curves/`, what `python -m benchmarks.report --runs <this folder>/runs --data data` regenerates every table and plot from | the `train_*` stages |
+{optional_rows}| `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`; the tables' `published`, `a_published`, `b_published` columns name these copies, `run_dir`, `a_run`, `b_run` the folders the report read), beside it `timing.json` (one seed) or `seed<k>/metrics.json`, `seed<k>/timing.json` (several), and a super-resolution run's `qualitative.npz`: with `curves/`, what `python -m benchmarks.report --runs <this folder>/runs --data data` regenerates every table and plot from | the `train_*` stages |
 
-{sphere_map}This folder is the quick profile's (the committed default); the pipeline on another profile writes
-the same files under `results/<profile>/` (`paths.results`), so they never overwrite these.
+{sphere_map}{folder}
 
 CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
 Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded, human views.
@@ -639,11 +666,38 @@ def sphere_map_sentence(out_root: Path) -> str:
             "(rows `sphere-map comparison` in `tables/per_part.md`; `sh benchmarks/studies/sphere_map.sh`).\n\n")
 
 
-def write_readme(out_root: Path, sphere_map: str = "") -> Path:
-    """``<out_root>/README.md``: the file table, with ``sphere_map`` (``sphere_map_sentence``) before its last paragraph."""
+OPTIONAL_README_ROWS = {"dataset_previews": """| `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames; `dataset_synth_face.png` is generator 5 (lips rolled inward into the mouth, flared saddle neck, like COMA's template) | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
+""", "sphere_map": """| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | `sh benchmarks/studies/sphere_map.sh`, then `dvc repro -f report` (not a DVC stage) |
+"""}
+
+
+def readme_text(out_root: Path, profiles: Sequence[str], sphere_map: str = "") -> str:
+    """The README of ``out_root``: the file table (the preview and sphere-map rows only where those files
+    are there), ``sphere_map`` before its last paragraph, and which profile (and variant) the folder holds."""
+    out_root = Path(out_root)
+    rows = ""
+    if any((out_root / "plots").glob("dataset_*.png")):
+        rows += OPTIONAL_README_ROWS["dataset_previews"]
+    per_part = ""
+    if (out_root / SPHERE_MAP_RUNS).is_dir():
+        rows += OPTIONAL_README_ROWS["sphere_map"]
+        per_part = "; also the rows of the sphere-map comparison (`runs/sphere_map/` below)"
+    label = ", ".join(profiles) or "unknown"
+    if [p.split(" (")[0] for p in profiles] == ["quick"]:
+        folder = ("This folder is the quick profile's (the committed default); the pipeline on another profile "
+                  "writes the same files under `results/<profile>/` (`paths.results`), so they never overwrite these.\n")
+    else:
+        folder = (f"This folder holds the **{label}** profile's results (`paths.results`); the committed default "
+                  "(quick) profile's are in `results/`, and every table here is labelled with its profile.\n")
+    return (README.replace("{optional_rows}", rows).replace("{per_part_sphere_map}", per_part)
+            .replace("{sphere_map}", sphere_map).replace("{folder}", folder))
+
+
+def write_readme(out_root: Path, text: str) -> Path:
+    """``<out_root>/README.md`` with ``text`` (``readme_text``)."""
     path = Path(out_root) / "README.md"
     with atomic_path(path) as tmp:
-        tmp.write_text(README.replace("{sphere_map}", sphere_map), encoding="utf-8")
+        tmp.write_text(text, encoding="utf-8")
     return path
 
 

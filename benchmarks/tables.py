@@ -483,8 +483,9 @@ QUALITY_MD_COLUMNS = {  # column → (header, decimals or None for integers / te
 }
 
 
-def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
-    """parameterization_quality.csv (every field) / .md (the main ones) — one row per dataset × part."""
+def write_quality(df: pd.DataFrame, out_dir: Path, label: str = "", sources: Sequence[str] = ()) -> list[Path]:
+    """parameterization_quality.csv (every field) / .md (the main ones) — one row per dataset × part;
+    ``label``: the profile (and variant) of the runs these maps served, ``sources``: the quality.json files."""
     out_dir = Path(out_dir)
     cols = [c for c in QUALITY_MD_COLUMNS if c in df.columns] or list(df.columns)
     header = [QUALITY_MD_COLUMNS.get(c, (c, None))[0] for c in cols]
@@ -504,6 +505,8 @@ def write_quality(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         rows.append(cells)
     md = [
         "# Spherical parameterisation quality (per closed part)\n",
+        (f"**{label} profile**; " if label else "")
+        + (f"maps from {', '.join(f'`{s}`' for s in sources)}.\n" if sources else ("\n" if label else "")),
         "From each dataset's `quality.json` (SPEC §3.3), measured on the part's original template faces: "
         "flips = faces with det(s_i, s_j, s_k) ≤ 0 and their area fraction; angle error = |mesh corner angle − "
         "chordal sphere-triangle angle| in degrees; std of log(normalised sphere area / normalised mesh area); "

@@ -15,9 +15,10 @@ and the per-part *decoder* maps [z, γ(q)] → xyz (Eq. 7).
 
 Widths: by default the per-part layout the budget solver gives ``sis`` (so ``sis_local`` and
 ``sis_wo_fusion`` share widths and only the fusion differs); encoder layout = decoder layout unless
-``enc_depths``/``enc_widths`` are set. ``match_budget=true`` (with fusion ``none``/``mixer``)
-re-solves the decoder widths to the fused (``paper``) decoder's parameter count instead: the
-budget-matched ablation (``method=sis_wo_fusion_matched``). The reference code instead uses head enc D6/dec D8 W256, eyes
+``enc_depths``/``enc_widths`` are set. ``match_budget=true`` re-solves the decoder widths to the
+parameter count of the decoder with fusion ``match_fusion`` at those widths instead: the budget-matched
+ablation (``method=sis_wo_fusion_matched``, matched to the variant's SIS local: ``paper`` fusion in
+the paper variant, the code's ``mixer`` in the reference one). The reference code instead uses head enc D6/dec D8 W256, eyes
 enc D3/dec D4 W128, predicts raw metres, and has no ``none`` ablation. Parts of equal shape are
 batched with ``torch.bmm``; triangles are gathered with index tensors.
 """
@@ -54,7 +55,7 @@ class SISLocal(MeshMethod):
                  enc_depths: Sequence[int] | None = None, enc_widths: Sequence[int] | None = None,
                  budget: int | None = None, budget_scale: float = 1.0, count: str = "decoder",
                  activation: str = "gelu", n_bases: int = 32, match_budget: bool = False,
-                 layout: str = "paper"):
+                 layout: str = "paper", match_fusion: str = "paper"):
         super().__init__(context, name, family)
         if fusion not in FUSIONS:
             raise UserError(f"method.fusion: unknown value {fusion!r} (expected one of {FUSIONS})")
@@ -81,9 +82,12 @@ class SISLocal(MeshMethod):
         self.layout = layout
         self.enc_depths = check_part_list("enc_depths", enc_depths, P, self.method_name) or list(self.depths)
         self.enc_widths = check_part_list("enc_widths", enc_widths, P, self.method_name) or list(self.widths)
-        if match_budget and fusion != "paper":
-            # budget-matched ablation: decoder widths re-solved to the fused decoder's count (encoders unchanged)
-            self.widths, self.budget_target = solve_sis_local_matched(self.depths, self.widths, fusion, "paper", feat)
+        if match_fusion not in FUSIONS:
+            raise UserError(f"method.match_fusion: unknown value {match_fusion!r} (expected one of {FUSIONS})")
+        if match_budget and fusion != match_fusion:
+            # budget-matched ablation: decoder widths re-solved to the count of the decoder with fusion
+            # match_fusion at these widths (the variant's SIS local; encoders unchanged)
+            self.widths, self.budget_target = solve_sis_local_matched(self.depths, self.widths, fusion, match_fusion, feat)
         nf = 4 * n_freqs
         self.f1 = nn.Linear(3, nf)
         self.enc_groups = group_parts(self.enc_depths, self.enc_widths)

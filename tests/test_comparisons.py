@@ -210,6 +210,10 @@ def test_claims_reproduced_contradicted_and_gated():
     # a missing pair
     part = df[~((df.b == "sis_wo_fusion") & (df.dataset == "synth_body"))]
     assert "missing comparisons (synth_body/sis_wo_fusion@500" in C.claims_frame(part, CFG).set_index("claim").loc["C7", "verdict"]
+    # a claim none of whose runs exist (the reference variant trains no LSA-small): nothing converged or not
+    sr_only = C.claims_frame(df[df.task == K.SUPER_RESOLUTION], CFG).set_index("claim")
+    assert sr_only.loc["C1", "converged"] == "n/a (no runs)" and sr_only.loc["C1", "evidence"] == "no runs"
+    assert sr_only.loc["C5", "converged"] == "n/a (timing)" and sr_only.loc["C7", "converged"] == "yes"
 
 
 def test_on_par_is_a_band_and_a_test():

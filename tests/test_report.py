@@ -158,6 +158,48 @@ def test_quality_table(full_report):
     assert "angle_error_deg_p99" in df.columns
 
 
+def test_quality_table_names_its_profile_and_maps(full_report):
+    root, _ = full_report
+    md = (root / "results/tables/parameterization_quality.md").read_text()
+    assert "**quick profile**; maps from `" in md and "sphere/synth_face-small/quality.json`" in md
+
+
+def test_tables_name_the_published_copy_of_each_run(tmp_path, no_figures):
+    """`published` (Table I, super-resolution) and `a_published`/`b_published` (comparisons) name the
+    copy in git of each run folder read: the train stage's copy under <results>/runs/<task>/<dataset>/
+    <method> when its metrics.json is the run's byte for byte, '' when there is none (or it differs), the
+    folder itself for a report regenerated from the published runs. The README says which profile."""
+    make_fake_runs(tmp_path / "runs", profile="study")
+    res = tmp_path / "results"
+    for task, ds, method in (("reconstruction", "synth_face", "sis"), ("reconstruction", "synth_face", "lsa_small"),
+                             ("super_resolution", "synth_body", "sis_local")):
+        src = fake_run_dir(tmp_path / "runs", task, ds, method, "study") / "metrics.json"
+        dst = res / "runs" / task / ds / method / "metrics.json"
+        dst.parent.mkdir(parents=True)
+        dst.write_bytes(src.read_bytes() if method != "lsa_small" else src.read_bytes() + b" ")
+    rep.report(tmp_path / "runs", res)
+    t1 = pd.read_csv(res / "tables/table1.csv", keep_default_na=False).set_index(["dataset", "method"])
+    assert t1.loc[("synth_face", "sis"), "published"] == str(res / "runs/reconstruction/synth_face/sis")
+    assert t1.loc[("synth_face", "lsa_small"), "published"] == ""          # differs from the run: not its copy
+    assert t1.loc[("synth_body", "sis"), "published"] == ""                 # never published
+    sr = pd.read_csv(res / "tables/super_resolution.csv", keep_default_na=False)
+    assert set(sr[(sr.dataset == "synth_body") & (sr.method == "sis_local")]["published"]) == {
+        str(res / "runs/super_resolution/synth_body/sis_local")}
+    comp = pd.read_csv(res / "tables/comparisons.csv", keep_default_na=False)
+    row = comp[(comp.dataset == "synth_face") & (comp.a == "sis") & (comp.b == "lsa_small")].iloc[0]
+    assert (row.a_published, row.b_published) == (str(res / "runs/reconstruction/synth_face/sis"), "")
+    readme = (res / "README.md").read_text()
+    assert "This folder holds the **study** profile's results" in readme
+    assert "runs/sphere_map/" not in readme and "plots/dataset_<name>.png" not in readme   # no such files here
+    # regenerated from the published folders themselves: each names itself
+    pub = tmp_path / "pub"
+    make_fake_runs(pub / "runs", profile="quick")
+    rep.report(pub / "runs", pub)
+    t1 = pd.read_csv(pub / "tables/table1.csv", keep_default_na=False)
+    assert (t1["published"] == t1["run_dir"]).all()
+    assert "This folder is the quick profile's" in (pub / "README.md").read_text()
+
+
 def test_missing_runs_error_names_folders(tmp_path):
     make_fake_runs(tmp_path / "runs", skip={("reconstruction", "synth_body", "feastnet"),
                                             ("super_resolution", "synth_face", "bci")})

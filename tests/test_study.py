@@ -40,6 +40,18 @@ def test_study_budget_gives_every_method_8_channels(dataset, variant, tmp_path):
         assert min(min(ws) for ws in hidden_widths(model).values()) >= 8, (name, hidden_widths(model))
 
 
+@pytest.mark.parametrize("variant", ["paper", "reference"])
+def test_budget_matched_ablation_matches_the_variants_sis_local(variant, tmp_path):
+    """sis_wo_fusion_matched gets the decoder count of the SIS local it ablates: Eq. 6 fusion in the
+    paper variant, the code's mixer (and layout) in the reference one (±1 %)."""
+    cfg = compose_cfg(["dataset=synth_face", "profile=study", f"variant={variant}", f"paths.data={tmp_path}"])
+    ctx = P.build_context(cfg)
+    by = {r["method"]: r for r in P.count_methods(cfg, ctx, ["sis_local", "sis_wo_fusion", "sis_wo_fusion_matched"])}
+    fused, matched = by["sis_local"]["decoder_params"], by["sis_wo_fusion_matched"]["decoder_params"]
+    assert abs(matched - fused) <= 0.01 * fused, (variant, fused, matched)
+    assert by["sis_wo_fusion"]["decoder_params"] < 0.8 * fused      # the paper's ablation keeps the widths
+
+
 def test_min_channels_refuses_a_narrow_layer_naming_the_key(tmp_path):
     cfg = compose_cfg(["dataset=synth_face", "profile=study", "params.budget_scale=0.125", f"paths.data={tmp_path}"])
     ctx = P.build_context(cfg)
@@ -147,6 +159,9 @@ def test_study_summary_side_by_side(tmp_path):
                                            "b": "sis_wo_fusion", "points": 100, "verdict": "A better", "mean_diff": -0.05,
                                            "ci_low": -0.07, "ci_high": -0.03}])
         put(v, "claims.csv", [{"claim": "C7", "statement": "fusion beats SIS w/o", "verdict": f"{v}-verdict"}])
+    # the reference variant trains the SIS family only: one Table I method, nothing to rank
+    put("reference", "tables/table1.csv", [{"dataset": "synth_face", "method": "sis", "l2_mm": 1.2,
+                                            "l2_mm_ci95_seeds": 0.1, "paper_l2_mm": 0.179, "converged": False}])
     # a dataset only the reference variant has run: its BCI shows in its own column
     ref_sr = pd.read_csv(tmp_path / "reference" / "tables" / "super_resolution.csv")
     put("reference", "tables/super_resolution.csv", [*ref_sr.to_dict("records"), {
@@ -154,6 +169,10 @@ def test_study_summary_side_by_side(tmp_path):
     md = write_summary(tmp_path).read_text()
     assert "| synth_body | 100 | – | – | – | – | – | 40.0 ± 0.01 | – | – |" in md
     assert "our ranking differs from the paper's on COMA" in md            # 1 sis, 2 lsa vs the paper's lsa, sis
+    # paper ranks are Table I's (LSA-small 1, SIS 2, FeaStNet 3, TDeform 4 on COMA), not ranks among those run
+    assert "| TDeform | 3 ± 0.1 | 3 | 0.946 | 4 | no |" in md
+    assert "only SIS ran in this variant: no ranking to compare with the paper's on COMA." in md
+    assert "| SIS | 1.2 ± 0.1 | 1 | 0.179 | 2 | no |" in md
     assert ("| paper (Eq. 6) L2 mm | mixer (code) L2 mm | none (SIS w/o) L2 mm | none (code layout) L2 mm | "
             "BCI (paper variant) L2 mm | BCI (reference variant) L2 mm |") in md
     assert "| synth_face | 100 | 0.5 ± 0.01 | 0.6 ± 0.01 | 0.55 ± 0.01 | 0.55 ± 0.01 | 2 ± 0.01 | 2 ± 0.01 | A better" in md

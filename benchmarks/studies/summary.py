@@ -52,22 +52,36 @@ def _converged(x) -> bool:
     return x is True or str(x) == "True"
 
 
+def paper_ranks(dataset: str) -> dict[str, int]:
+    """The paper's Table I rank (1 = lowest L2) of every method it reports on ``dataset``'s real counterpart."""
+    rows = sorted((r for r in paper.TABLE1 if r.dataset == paper.PAPER_DATASET.get(dataset, dataset)),
+                  key=lambda r: r.l2_mm)
+    return {r.method: i + 1 for i, r in enumerate(rows)}
+
+
 def ranking(t1: pd.DataFrame) -> list[str]:
-    """Table I: our mean L2 (± 95 % CI over seeds), rank, converged; the paper's L2 and rank."""
+    """Table I: our mean L2 (± 95 % CI over seeds), rank, converged; the paper's L2 and its rank in the
+    paper's whole Table I (not among the methods that ran here). Our order is compared with the paper's
+    only when at least two of its methods ran."""
     out = []
     for ds, g in t1.groupby("dataset", sort=True):
         g = g.sort_values("l2_mm").reset_index(drop=True)
         ours = {m: i + 1 for i, m in enumerate(g["method"])}
-        with_paper = g.dropna(subset=["paper_l2_mm"]).sort_values("paper_l2_mm")
-        theirs = {m: i + 1 for i, m in enumerate(with_paper["method"])}
+        theirs = paper_ranks(ds)
         rows = [[paper.METHOD_LABELS.get(r["method"], r["method"]), _fmt(r["l2_mm"], r.get("l2_mm_ci95_seeds")),
                  ours[r["method"]], _fmt(r["paper_l2_mm"]), theirs.get(r["method"], "–"),
                  "yes" if _converged(r["converged"]) else "no"] for _, r in g.iterrows()]
         same = [m for m in ours if m in theirs]
-        agree = sorted(same, key=ours.get) == sorted(same, key=theirs.get)
-        out += [f"**{ds}** — our ranking {'matches' if agree else 'differs from'} the paper's on "
-                f"{paper.PAPER_DATASET.get(ds, ds)}.", ""]
-        out += _table(["method", "L2 mm (± 95 % CI over seeds)", "rank", "paper L2 mm", "paper rank", "converged"], rows)
+        real = paper.PAPER_DATASET.get(ds, ds)
+        if len(same) < 2:
+            names = ", ".join(paper.METHOD_LABELS.get(m, m) for m in same) or "none of Table I's methods"
+            verdict = f"only {names} ran in this variant: no ranking to compare with the paper's on {real}."
+        else:
+            agree = sorted(same, key=ours.get) == sorted(same, key=theirs.get)
+            verdict = f"our ranking {'matches' if agree else 'differs from'} the paper's on {real}."
+        out += [f"**{ds}** — {verdict}", ""]
+        out += _table(["method", "L2 mm (± 95 % CI over seeds)", "rank", "paper L2 mm", "paper rank (Table I)",
+                       "converged"], rows)
         out.append("")
     return out
 

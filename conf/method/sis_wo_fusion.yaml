@@ -16,6 +16,7 @@ layout: ${variant_settings.sr_layout}  # paper (widths solved for sis) | referen
 activation: gelu
 n_bases: 32              # mixer only
 match_budget: false      # true (fusion none|mixer): decoder widths solved to the fused decoder's count (budget-matched ablation)
+match_fusion: ${variant_settings.fusion}   # the fusion whose decoder count match_budget matches (the variant's SIS local)
 family: ${oc.select:dataset.kind,null}     # face | body: paper budget + default layout
 budget: ${oc.select:params.budget,null}     # absolute decoder target; null = paper budget × scale
 budget_scale: ${oc.select:params.budget_scale,1.0}
