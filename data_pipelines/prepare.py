@@ -160,6 +160,10 @@ def prepare(cfg) -> Path:
     dt = time.perf_counter() - t0
     print(f"prepared {rel_path(out)}: train {len(splits['train'])}, val {len(splits['val'])}, "
           f"test {len(splits['test'])} meshes of {source.n_vertices} vertices ({dt:.1f} s)")
+    if subset is not None:      # say it where the user looks, not only in the manifest
+        full = subset["full_sizes"]
+        print(f"  dataset.size={size}: 1 mesh in {subset['stride']} of the full split (train {full['train']}, "
+              f"val {full['val']}, test {full['test']}); dataset.size=full (or profile=paper) prepares all of it")
     return out
 
 

@@ -156,7 +156,7 @@ def test_load_prepared_errors(tmp_path, fake_generator):
 
 # ----------------------------------------------------------------------------------- real formats
 
-def test_prepare_coma_interpolation_sorted_and_extrapolation(tmp_path):
+def test_prepare_coma_interpolation_sorted_and_extrapolation(tmp_path, capsys):
     rels = write_coma(tmp_path / "coma", frames=40, seed=1)  # 240 files, created in shuffled order
     out = run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=full")
     p = load_prepared(out, verify=True)
@@ -174,8 +174,10 @@ def test_prepare_coma_interpolation_sorted_and_extrapolation(tmp_path):
     assert sorted(p.manifest["provenance"]["inputs_sha256"]) == rels
     full = p
     # size tiny on real data: strided subsets of the full-size split (cap 200 meshes)
+    capsys.readouterr()
     p = load_prepared(run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=tiny"))
     assert p.manifest["split"]["subset"]["stride"] == 2 and p.root.name == "coma-tiny"
+    assert "dataset.size=tiny: 1 mesh in 2 of the full split" in capsys.readouterr().out   # said, not only in the manifest
     assert p.ids("test") == full.ids("test")[::2] and p.ids("train") == full.ids("train")[::2]
     assert len(p.ids("val")) == 9 and set(p.ids("val")) <= set(full.ids("val"))
     out = run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=full",
