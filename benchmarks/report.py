@@ -685,10 +685,10 @@ def readme_text(out_root: Path, profiles: Sequence[str], sphere_map: str = "") -
     label = ", ".join(profiles) or "unknown"
     if [p.split(" (")[0] for p in profiles] == ["quick"]:
         folder = ("This folder is the quick profile's (the committed default); the pipeline on another profile "
-                  "writes the same files under `results/<profile>/` (`paths.results`), so they never overwrite these.\n")
+                  "writes the same files under `results/<profile>/` (`paths.results`), so they never overwrite these.")
     else:
         folder = (f"This folder holds the **{label}** profile's results (`paths.results`); the committed default "
-                  "(quick) profile's are in `results/`, and every table here is labelled with its profile.\n")
+                  "(quick) profile's are in `results/`, and every table here is labelled with its profile.")
     return (README.replace("{optional_rows}", rows).replace("{per_part_sphere_map}", per_part)
             .replace("{sphere_map}", sphere_map).replace("{folder}", folder))
 
