@@ -442,18 +442,15 @@ def sphere_map_comparison(out_root: Path):
 
 
 def published_dir(run: Run, out_root: Path) -> str:
-    """Where git holds ``run``'s metrics: ``<out_root>/runs/<task>/<dataset>/<method>`` (the train stage's
-    copy, ``benchmarks/stages/launch.py`` ``publish_metrics``) when its metrics.json is the run's byte for
-    byte, the run's own folder when that already lies under ``<out_root>/runs`` (a report regenerated
-    from the published runs), else '' (a run that only exists in the local ``runs/``)."""
+    """Where git holds ``run``'s metrics: the run's own folder when it is in the published layout
+    (``<results>/runs/<task>/<dataset>/<method>``: a report regenerated from the published runs), else
+    ``<out_root>/runs/<task>/<dataset>/<method>`` (the train stage's copy, ``benchmarks/stages/launch.py``
+    ``publish_metrics``) when its metrics.json is the run's byte for byte, else '' (a run that only
+    exists in the local ``runs/``)."""
     src = Path(run.run_dir)
-    root = Path(out_root) / "runs"
-    try:
-        src.resolve().relative_to(root.resolve())
+    if len(src.parts) >= 4 and src.parts[-4] == "runs" and src.parts[-3] == run.task and src.parts[-2] == run.dataset:
         return str(src)
-    except ValueError:
-        pass
-    dst = root / run.task / run.dataset / run.method
+    dst = Path(out_root) / "runs" / run.task / run.dataset / run.method
     a, b = src / "metrics.json", dst / "metrics.json"
     return str(dst) if a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes() else ""
 

@@ -302,7 +302,7 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
 
     ``path`` must not exist, or be an empty directory (``allow_existing_empty``), unless
     ``overwrite`` is set, in which case an existing directory is replaced only after the new one
-    is complete. On failure nothing is left behind; a temporary that a killed process (SIGKILL, power
+    is complete. On failure nothing is left behind (nor the parent folders this call made); a temporary that a killed process (SIGKILL, power
     loss) left is removed by the next build of the same ``path`` (its name holds the writer's pid).
     """
     path = Path(path)
@@ -311,6 +311,7 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
             raise UserError(f"{path}: output exists and is not a directory")
         if any(path.iterdir()) and not overwrite:
             raise UserError(f"{path}: output directory exists and is not empty (remove it or choose another)")
+    made = [d for d in path.parents if not d.exists()]      # innermost first: removed again on failure
     path.parent.mkdir(parents=True, exist_ok=True)
     if not os.access(path.parent, os.W_OK):
         raise UserError(f"{path.parent}: output folder is not writable")
@@ -329,6 +330,11 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
             os.replace(tmp, path)
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
+        for d in made:          # the folders this call created, if still empty
+            try:
+                d.rmdir()
+            except OSError:
+                break
         raise
 
 

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -230,6 +231,13 @@ def test_prepare_npy_given(tmp_path):
 
 def test_bad_inputs_leave_nothing(tmp_path):
     prepared_dir = tmp_path / "data" / "prepared"
+    # a failure while writing the first output: not even the prepared/ folder it would have made is left
+    rels = write_coma(tmp_path / "coma", frames=3)
+    write_ply_file(tmp_path / "coma" / rels[-1], small_template()[0] * np.nan, small_template()[1])
+    with pytest.raises(UserError, match="non-finite"):
+        run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}")
+    assert not (tmp_path / "data").exists()
+    shutil.rmtree(tmp_path / "coma")
     with pytest.raises(UserError, match="dataset.root is required"):
         run(tmp_path, "dataset=coma")
     with pytest.raises(UserError, match="dataset.root=.*folder not found"):

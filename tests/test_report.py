@@ -191,13 +191,23 @@ def test_tables_name_the_published_copy_of_each_run(tmp_path, no_figures):
     readme = (res / "README.md").read_text()
     assert "This folder holds the **study** profile's results" in readme
     assert "runs/sphere_map/" not in readme and "plots/dataset_<name>.png" not in readme   # no such files here
-    # regenerated from the published folders themselves: each names itself
-    pub = tmp_path / "pub"
-    make_fake_runs(pub / "runs", profile="quick")
-    rep.report(pub / "runs", pub)
-    t1 = pd.read_csv(pub / "tables/table1.csv", keep_default_na=False)
-    assert (t1["published"] == t1["run_dir"]).all()
-    assert "This folder is the quick profile's" in (pub / "README.md").read_text()
+    # regenerated from the published layout (<results>/runs/<task>/<dataset>/<method>, as publish_metrics
+    # writes it) into another folder: each run names itself
+    local, pub = tmp_path / "local", tmp_path / "pub"
+    make_fake_runs(local, profile="quick")
+    for m in local.glob("quick/*-small/*/*/seed2/metrics.json"):
+        task, method, ds = m.parts[-4], m.parts[-3], m.parts[-5].rsplit("-", 1)[0]
+        for name in ("metrics.json", "qualitative.npz"):
+            if (m.parent / name).is_file():
+                (pub / "runs" / task / ds / method).mkdir(parents=True, exist_ok=True)
+                (pub / "runs" / task / ds / method / name).write_bytes((m.parent / name).read_bytes())
+    for prm in local.glob("quick/*/params/params.json"):
+        (pub / "runs" / prm.parts[-3] / "params").mkdir(parents=True)
+        (pub / "runs" / prm.parts[-3] / "params" / "params.json").write_bytes(prm.read_bytes())
+    rep.report(pub / "runs", tmp_path / "regenerated")
+    t1 = pd.read_csv(tmp_path / "regenerated/tables/table1.csv", keep_default_na=False)
+    assert len(t1) == 8 and (t1["published"] == t1["run_dir"]).all()
+    assert "This folder is the quick profile's" in (tmp_path / "regenerated/README.md").read_text()
 
 
 def test_missing_runs_error_names_folders(tmp_path):
