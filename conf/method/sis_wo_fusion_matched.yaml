@@ -1,9 +1,10 @@
 # SIS_w/o, budget-matched (issue 10): sis_local with fusion=none whose decoder widths are solved to
-# sis_local's decoder parameter count (the paper's ablation, sis_wo_fusion, keeps the widths and so
-# has about half the decoder). Not in the default matrix; train it with
-#   python -m benchmarks.train method=sis_wo_fusion_matched task=super_resolution dataset=<d> \
-#       hydra.run.dir=runs/super_resolution/<d>/sis_wo_fusion_matched
-# and the report adds it to the ablation table, figure and comparisons.
+# the decoder parameter count of the variant's sis_local (match_fusion; the paper's ablation,
+# sis_wo_fusion, keeps the widths and so has about half the decoder). Not in the default matrix;
+# train it with
+#   python -m benchmarks.train method=sis_wo_fusion_matched task=super_resolution dataset=<d>
+# (it lands in runs/<profile>/<d>-<size>/super_resolution/sis_wo_fusion_matched/, beside the other
+# runs) and the report adds it to the ablation table, figure and comparisons.
 _target_: methods.sis_local.SISLocal
 name: sis_wo_fusion_matched
 fusion: none             # the paper's ablation SIS_w/o: the decoder sees only ẑ
