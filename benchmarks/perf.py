@@ -6,7 +6,7 @@ same process.
 Writes ``<out>/perf.json`` and ``<out>/perf.md`` and prints the JSON path as the last line of
 stdout, with a progress line per stage on stderr. On 2 CPU cores the default run takes < 8 minutes (a
 fixed number of batches, not epochs; bf16 steps are timed only where the CPU has native bf16 —
-AMX-BF16 / AVX512-BF16 — since emulated bf16 is ~100× slower, ``--force-bf16`` times them anyway).
+AMX-BF16 / AVX512-BF16 — emulated bf16 measured 50–100× slower than fp32; ``--force-bf16`` times them anyway).
 Measured, in this order:
 
 * ``gemm_gflops`` — torch fp32 dense matmul rate at the MLP decoders' shape (batch·V × 256 @
@@ -492,8 +492,7 @@ def _reset_peak_rss() -> bool:
 def decode_child(methods: Sequence[str], points: Sequence[int], dataset: str, size: str,
                  memory_gib: float = 2.0, seed: int = 0) -> list[dict]:
     """In a fresh process: one mesh encoded, then decoded at ``points`` random sphere points
-    (``methods.decode.random_sphere_query``) with ``decode_chunked``; seconds (best of 2 below 10^5
-    points, one call above) and the peak RSS of each decode (VmHWM reset before it)."""
+    (``methods.decode.random_sphere_query``) with ``decode_chunked``; seconds (best of 2 calls) and the peak RSS of each decode (VmHWM reset before it)."""
     from benchmarks.batches import BatchMaker, actual_points
     from benchmarks.evaluate import build_model
     from methods.decode import decode_chunked, random_sphere_query
@@ -526,7 +525,7 @@ def decode_child(methods: Sequence[str], points: Sequence[int], dataset: str, si
             q, t_loc = query(int(n), seed)
             times = []
             reset = _reset_peak_rss()
-            for _ in range(2 if n < 100_000 else 1):
+            for _ in range(2):      # best of 2 at every size: a lone call at 10^6 was an outlier
                 t0 = time.perf_counter()
                 with torch.no_grad():
                     y = decode_chunked(model, code, q, "auto", memory_gib)
@@ -603,9 +602,8 @@ def run_suite(args) -> dict[str, Any]:
     precisions = list(args.precisions)
     if "bf16" in precisions and not native and not args.force_bf16:
         precisions = [p for p in precisions if p != "bf16"]
-        res["bf16_skipped"] = (f"{why}: bf16 is emulated here (~100× slower than fp32), so bf16 training steps "
-                               "were not timed (--force-bf16 times them anyway)")
-        log(f"bf16 steps skipped: {res['bf16_skipped']}")
+        res["bf16_skipped"] = (f"{why}: bf16 is emulated here, so bf16 training steps were not timed "
+                               "(--force-bf16 times them anyway)")
     res["settings"]["precisions"] = precisions
     n_stages += int(bool(args.deviation and "bf16" in precisions))
     progress("template data and GEMM ceiling")
@@ -617,6 +615,12 @@ def run_suite(args) -> dict[str, Any]:
     res["gemm_gflops_bf16"] = (gemm_gflops(rows, dtype=torch.bfloat16) if native else
                                gemm_gflops(max(rows // 40, 256), dtype=torch.bfloat16, repeats=1))
     log(f"gemm fp32 {res['gemm_gflops']:.1f} GFLOP/s, bf16 {res['gemm_gflops_bf16']:.1f} GFLOP/s")
+    if res.get("bf16_skipped"):
+        ratio = res["gemm_gflops"] / res["gemm_gflops_bf16"]
+        res["bf16_skipped"] = res["bf16_skipped"].replace(
+            "emulated here,", f"emulated here (a bf16 GEMM ran {ratio:.0f}× slower than fp32 in this run, on a "
+            "40× smaller product),")
+        log(f"bf16 steps skipped: {res['bf16_skipped']}")
     res["n_test"] = n_test
     res["methods"] = {}
     for m in args.methods:
@@ -766,15 +770,88 @@ def render_markdown(res: dict[str, Any], before: dict[str, Any] | None = None) -
           f"drop); {ld['batches']} batches at **{ld['batches_per_s']:.1f} batches/s** delivered"
           + (f" vs {ld['consumed_batches_per_s']:.3f} batches/s consumed by SIS training "
              f"({ld['delivered_over_consumed']:.0f}× headroom)." if "consumed_batches_per_s" in ld else "."), ""]
+    L += goals_lines(res)
     L += OPTIMISATION_NOTES
     return "\n".join(L) + "\n"
 
 
+#: issue 12's goals: fp32 / bf16 step fraction of its dtype's GEMM ceiling (MLP methods), samples/s per
+#: GEMM GFLOP/s (mesh convolutions, paper budget, full size, batch 64), decode growth, suite minutes
+STEP_GOAL = {"fp32": 0.7, "bf16": 0.5}
+CONV_GOAL = {"feastnet": 0.03, "lsa_small": 0.13}
+MLP_METHODS = ("sis", "sis_local", "tdeform")
+
+
+def goals_lines(res: dict[str, Any]) -> list[str]:
+    """The goals of the performance issue, each with this run's value and met / not met / not measured
+    here (generated from ``res``, so perf.md never claims what perf.json does not hold)."""
+    st, methods = res["settings"], res["methods"]
+    full64 = st.get("size") == "full" and int(st.get("batch_size", 0)) == 64
+    rows = []
+
+    def verdict(x, goal, lower_is_better=False):
+        if x is None:
+            return "not measured"
+        return "met" if (x <= goal if lower_is_better else x >= goal) else "**not met**"
+
+    for prec, goal in STEP_GOAL.items():
+        for m in MLP_METHODS:
+            r = methods.get(m)
+            if r is None:
+                continue
+            if prec == "bf16" and not r.get("samples_per_s_bf16"):
+                rows.append([f"{m} bf16 step ≥ {goal} of the bf16 GEMM ceiling", "–",
+                             "not measured here: " + ("bf16 is not native on this CPU" if not res.get("bf16_native")
+                                                      else "bf16 not timed")])
+                continue
+            # fp32 steps are measured against the fp32 ceiling (their dtype's); bf16 ones against the bf16 GEMM
+            frac = (r.get("gemm_fraction_fp32") if prec == "fp32" else
+                    r.get("gemm_fraction_of_dtype_ceiling") if str(r.get("dtype", "")).startswith("bfloat16") else None)
+            mm = r.get(f"matmul_fraction_{prec}")
+            rows.append([f"{m} {prec} step ≥ {goal} of the {prec} GEMM ceiling",
+                         f"{_f(frac, '{:.2f}')} (executed matmul FLOPs: {_f(mm, '{:.2f}')}; against the GEMMs "
+                         f"interleaved with its steps: {_f(r.get(f'gemm_fraction_local_{prec}'), '{:.2f}')})",
+                         verdict(frac, goal) + ("" if frac is None or mm is None or (frac >= goal) == (mm >= goal)
+                                                else f" (on executed FLOPs: {verdict(mm, goal)})")])
+    for m, goal in CONV_GOAL.items():
+        r = methods.get(m)
+        if r is None or not r.get("samples_per_s_fp32"):
+            continue
+        x = r["samples_per_s_fp32"] / res["gemm_gflops"]
+        xl = r["samples_per_s_fp32"] / r["gemm_gflops_local"] if r.get("gemm_gflops_local") else None
+        rows.append([f"{m} fp32 samples/s per GEMM GFLOP/s ≥ {goal} (paper budget, full size, batch 64)",
+                     f"{x:.3f} ({_f(r['samples_per_s_fp32'], '{:.2f}')} samples/s / {res['gemm_gflops']:.1f} GFLOP/s; "
+                     f"against the interleaved GEMMs {_f(xl, '{:.3f}')})",
+                     verdict(x, goal) if full64 else "not measured here (this run is not full size, batch 64)"])
+    for m, e in (res.get("decode_scaling_exponent") or {}).items():
+        e4 = (res.get("decode_scaling_exponent_from_1e4") or {}).get(m)
+        big = [r for r in res.get("decode_scaling", []) if r["method"] == m]
+        peak = max((r["peak_rss_gib"] for r in big), default=None)
+        rows.append([f"{m} decode time ∝ N^≈1.0, peak RSS < {res.get('decode_memory_gib', 2):g} GiB up to "
+                     f"{max((r['points'] for r in big), default=0):,} points",
+                     f"N^{_f(e, '{:.2f}')} (from 10^4: N^{_f(e4, '{:.2f}')}), peak {_f(peak, '{:.2f}')} GiB",
+                     "met" if e is not None and abs(e - 1) <= 0.1 and peak is not None
+                     and peak < float(res.get("decode_memory_gib", 2)) else "**not met**"])
+    rows.append(["whole suite < 8 min on 2 cores", f"{res['seconds'] / 60:.1f} min", verdict(res["seconds"] / 60, 8, True)])
+    return ["## Goals of the performance issue, this run", "",
+            "Each value is from this file's measurements (perf.json); `of the GEMM ceiling` is the issue's metric "
+            "(6 · decoder params · points · samples/s against the ceiling measured first), which over-counts the "
+            "MLP decoders (see above), so the executed-FLOP fraction is given beside it.", "",
+            "| goal | this run | verdict |", "|---|---|---|", *[f"| {a} | {b} | {c} |" for a, b, c in rows], ""]
+
+
 OPTIMISATION_NOTES = [
-    "## Optimisations (before → after, figures above)", "",
+    "## Optimisations (before → after)", "",
+    "The before → after figures below were measured when each change was made (A/B runs of the old and the "
+    "new code in one process, on the machine of that session), not by this run; they are not in perf.json. "
+    "The tables above are this run's.", "",
     "1. **bf16 autocast for training** (`train.precision: bf16`, `benchmarks/fastpath.py`): matmuls in bfloat16 "
-    "with fp32 accumulation (AMX-BF16), parameters / Adam state / loss in fp32; evaluation stays fp32. Before = "
-    "`fp32` column, after = `bf16` column, measured step by step interleaved in this run. Tolerance "
+    "with fp32 accumulation, parameters / Adam state / loss in fp32; evaluation stays fp32. Measured on an "
+    "Intel Xeon with AMX-BF16 (results/perf.md at commit 7e11e95, full size, batch 64, fp32 → bf16 samples/s "
+    "interleaved in one run): SIS 11.2 → 27.1 (2.41×), SIS local 7.46 → 18.9 (2.53×), TDeform 5.91 → 17.1 "
+    "(2.89×), LSA-small 14.8 → 22.6 (1.53×), FeaStNet 2.71 → 3.49 (1.29×); there the bf16 steps ran at 0.25 "
+    "(SIS, SIS local) and 0.16 (TDeform) of the bf16 GEMM ceiling (1,239 GFLOP/s), below the issue's 0.5, and "
+    "no native-bf16 machine has measured them since the later optimisations. Tolerance "
     "(tests/test_perf.py): forward output within mean 1e-2 / max 6e-2 of the output's std of fp32, and a short "
     "training run reaches a loss within 10 % of fp32's.",
     "2. **GroupedMLP keeps the activation dtype** (methods/blocks/mlp.py): the fp32 bias / skip tensors were added "
@@ -792,7 +869,7 @@ OPTIMISATION_NOTES = [
     "distorts least)",
     "",
     "5. **`train.precision=auto`; bf16 timed only where native** (`benchmarks/runtime.py`): on this CPU a "
-    "bf16 GEMM runs ~100× slower than fp32 (emulated), so `auto` picks fp32 with the reason in timing.json, an "
+    "bf16 GEMM runs 50–100× slower than fp32 (emulated; this run's ratio is at the top), so `auto` picks fp32 with the reason in timing.json, an "
     "explicit `bf16` warns once with the measured ratio, and the perf suite skips the bf16 steps (before: each "
     "bf16 step of the suite took minutes and the suite did not finish within 1,000 s on this kind of CPU).",
     "6. **GroupedMLP pads hidden widths to a multiple of 8 inside `forward`** (zero units: same function, "

@@ -318,6 +318,21 @@ def spherical_item(dataset: str, data_root: Path, size: str) -> dict:
     return {"dataset": dataset, "part_name": name, "V": V[verts], "F": faces, "sphere": sphere[verts]}
 
 
+def drawn_points(data_root: Path | None, dataset: str, size: str, scaled: Mapping[str, Any]) -> dict[str, int]:
+    """The input points a super-resolution model really receives, per nominal count: the sum over parts
+    of the sampler's per-part counts (``SuperResolutionSampler.counts``: max(4, round(n·|part|/V)),
+    capped) for the scaled count n a run records in metrics.json ``points`` — e.g. 181 scaled → 182
+    drawn on synth_body small. {} without the sphere map."""
+    from data_pipelines.sampling import SuperResolutionSampler
+
+    path = Path(data_root) / "sphere" / f"{dataset}-{size}" / "sphere.npz" if data_root is not None else None
+    if path is None or not path.is_file() or not scaled:
+        return {}
+    with np.load(path) as z:
+        sampler = SuperResolutionSampler(np.asarray(z["part"]), np.asarray(z["sphere"], dtype=np.float64))
+    return {str(k): int(sampler.counts(int(v)).sum()) for k, v in scaled.items()}
+
+
 def _part_name(quality_path: Path, pid: int) -> str:
     try:
         q = json.loads(Path(quality_path).read_text())
@@ -530,6 +545,12 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
     written += tables.write_table1(t1, tab)
     sr_df = tables.super_resolution_frame(sr)
     sr_df["published"] = [pub.get(d, "") for d in sr_df["run_dir"]]
+    # scaled counts (metrics.json `points`) and what the sampler draws for them (per-part rounding)
+    scaled = {(r.dataset, r.method): (r.metrics or {}).get("points") or {} for r in sr}
+    drawn = {ds: drawn_points(data_root, ds, size or sizes[ds][0],
+                              next((v for (d, _), v in scaled.items() if d == ds and v), {})) for ds in datasets}
+    sr_df["points_scaled"] = [scaled.get((d, m), {}).get(str(p)) for d, m, p in zip(sr_df["dataset"], sr_df["method"], sr_df["points"])]
+    sr_df["points_drawn"] = [drawn.get(d, {}).get(str(p)) for d, p in zip(sr_df["dataset"], sr_df["points"])]
     written += tables.write_super_resolution(sr_df, tab)
     # paired comparisons + claims + learning curves; the SR and ablation figures plot the same paired numbers
     from benchmarks import plots_compare
@@ -564,7 +585,8 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
                 missing_q.append(str(q))
             elif r is not None:            # label the figure with what the run really used
                 nominal = entries[ds][m].get("points")
-                actual = (r.metrics.get("points") or {}).get(str(int(nominal))) if nominal is not None else None
+                actual = (drawn.get(ds, {}).get(str(int(nominal))) or (r.metrics.get("points") or {}).get(str(int(nominal)))
+                          if nominal is not None else None)
                 if actual is not None:
                     entries[ds][m]["actual_points"] = int(actual)
                 entries[ds][m]["profile"] = r.profile

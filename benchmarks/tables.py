@@ -419,6 +419,27 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
 
 
 # -- super-resolution -------------------------------------------------------------------------
+def drawn_points_sentence(df: pd.DataFrame) -> str:
+    """Per dataset, the input points the models received (``points_drawn``: the sampler rounds each part's
+    share) beside the scaled counts metrics.json records (``points_scaled``); '' without them."""
+    if "points_drawn" not in df or df["points_drawn"].isna().all():
+        return ""
+    parts = []
+    for ds, g in df.groupby("dataset", sort=False):
+        g = g.drop_duplicates("points").sort_values("points")
+        if g["points_drawn"].isna().any():
+            continue
+        drawn = " / ".join(fmt_int(x) for x in g["points_drawn"])
+        scaled = " / ".join(fmt_int(x) if x is not None and not pd.isna(x) else "–" for x in g["points_scaled"])
+        parts.append(f"{ds} {drawn} (scaled {scaled})")
+    if not parts:
+        return ""
+    return ("Input points the models received at " + " / ".join(fmt_int(p) for p in sorted(df["points"].unique()))
+            + " nominal: " + "; ".join(parts) + " — the sampler gives each part max(4, round(n·|part|/V)) of the "
+            "scaled count n (metrics.json `points`), so the total can differ from n by a few points "
+            "(CSV: `points_scaled`, `points_drawn`).\n")
+
+
 def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
     """super_resolution.csv / .md / .tex: L2 (mm) per dataset × method × input points."""
     out_dir = Path(out_dir)
@@ -435,6 +456,7 @@ def write_super_resolution(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         f"**{_count_phrase(df['n_seeds'], 'seed')} per run, {_count_phrase(df['sr_repeats'], 'input subset')} per "
         "test mesh and point count.** Paired differences between methods: `comparisons.md`.\n",
         not_converged_sentence(df),
+        drawn_points_sentence(df),
     ]
     header = ["dataset", "method", "decoder params"] + [f"{p} points" for p in points]
     rows, tex_rows = [], []

@@ -67,6 +67,7 @@ def test_geometry_and_loader_smoke(tmp_path):
 def test_outputs_layout_and_markdown(tmp_path):
     m = {"samples_per_s": 2.0, "samples_per_s_fp32": 1.0, "samples_per_s_bf16": 2.0, "decoder_params": 10, "points": 5,
          "dtype": "bfloat16", "gemm_fraction": 0.6, "gemm_fraction_fp32": 0.3, "gemm_fraction_bf16": 0.6,
+         "gemm_fraction_of_dtype_ceiling": 0.55, "gemm_gflops_local": 40.0,
          "matmul_fraction_fp32": 0.2, "matmul_fraction_bf16": 0.4, "matmul_gflop_per_sample": 1.0,
          "test_set_inference_s": 3.0}
     res = {"environment": perf.environment(), "seconds": 60.0, "gemm_shape": [8, 256, 256], "gemm_gflops": 50.0,
@@ -82,6 +83,13 @@ def test_outputs_layout_and_markdown(tmp_path):
     assert json.loads(path.read_text())["methods"]["sis"]["gemm_fraction"] == 0.6
     md = (tmp_path / "results" / "perf.md").read_text()
     assert "| sis | 10 | 5 | 1 | 2 | 2.00× | 0.30 → 0.60 |" in md and "torch.compile" in md
+    # the goals table is this run's numbers with a verdict each, never a claim perf.json does not hold
+    assert "| sis fp32 step ≥ 0.7 of the fp32 GEMM ceiling | 0.30 (executed matmul FLOPs: 0.20;" in md
+    assert "| sis bf16 step ≥ 0.5 of the bf16 GEMM ceiling | 0.55 (executed matmul FLOPs: 0.40;" in md
+    goals = md[md.index("## Goals"):md.index("## Optimisations")]
+    assert goals.count("| **not met** |") == 3 and "| whole suite < 8 min on 2 cores | 1.0 min | met |" in goals
+    assert goals.count("| met (on executed FLOPs: **not met**) |") == 3     # bf16: 0.55 ≥ 0.5, executed 0.40
+    assert "not measured here (this run is not full size, batch 64)" in goals     # tiny, batch 4: no conv verdict
 
 
 def test_committed_perf_json_layout():

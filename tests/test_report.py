@@ -45,6 +45,7 @@ def fake_metrics(task: str, method: str, rng: np.random.Generator, n_test: int =
         m["l2_mm_per_mesh_by_points"] = {p: (v * (0.8 + 0.4 * rng.random(n_test))).tolist()
                                          for p, v in m["l2_mm_by_points"].items()}
         m["sr_inputs"] = {"draw": "per_mesh", "seed": 2, "repeats": 4, "noise_mm": 0.0}
+        m["points"] = {"500": 51, "1000": 101, "1500": 151}      # the scaled counts train records
     m.update({"task": task, "method": method, "seed": 2, "n_test": n_test, "size": "small",
               "converged": None if method == "bci" else bool(rng.random() < 0.5)})
     return m
@@ -208,6 +209,22 @@ def test_tables_name_the_published_copy_of_each_run(tmp_path, no_figures):
     t1 = pd.read_csv(tmp_path / "regenerated/tables/table1.csv", keep_default_na=False)
     assert len(t1) == 8 and (t1["published"] == t1["run_dir"]).all()
     assert "This folder is the quick profile's" in (tmp_path / "regenerated/README.md").read_text()
+
+
+def test_super_resolution_table_gives_the_points_the_sampler_draws(full_report):
+    """metrics.json `points` is the scaled count passed to the sampler; its per-part rounding
+    (max(4, round(n·|part|/V))) decides what the model gets: the table says both, from the sphere map."""
+    root, _ = full_report
+    with np.load(root / "data/sphere/synth_face-small/sphere.npz") as z:
+        part = z["part"]
+    sizes = np.bincount(part)
+    want = {n: int(np.minimum(np.maximum(np.floor(n * sizes / len(part) + 0.5), 4), sizes).sum()) for n in (51, 101, 151)}
+    df = pd.read_csv(root / "results/tables/super_resolution.csv")
+    face = df[(df.dataset == "synth_face") & (df.method == "sis_local")].sort_values("points")
+    assert face["points_scaled"].tolist() == [51, 101, 151]
+    assert face["points_drawn"].tolist() == [want[51], want[101], want[151]]
+    md = (root / "results/tables/super_resolution.md").read_text()
+    assert f"synth_face {want[51]} / {want[101]} / {want[151]} (scaled 51 / 101 / 151)" in md
 
 
 def test_missing_runs_error_names_folders(tmp_path):
