@@ -119,6 +119,22 @@ def check_sphere_map_matches(sph: dict, cfg: DictConfig, sphere_dir: Path) -> No
                         "paths.sphere, or set sphere_map to what it was built with")
 
 
+def check_hierarchy_matches(hier_dir: Path, checksum: str, V, F, prepared_dir: Path, cfg: DictConfig) -> None:
+    """The hierarchy's ``levels.json`` checksum (``template_checksum`` of the template it was built from,
+    its factors and algorithm version) must be the prepared template's: a hierarchy of another template
+    with the same vertex count would otherwise be used silently outside DVC."""
+    import json
+
+    from data_pipelines.hierarchy import template_checksum
+
+    meta = json.loads((Path(hier_dir) / "levels.json").read_text())
+    want = template_checksum(V, F, meta.get("factors") or (4, 4, 4, 4), int(meta.get("min_vertices") or 16))
+    if checksum and checksum != want:
+        raise UserError(f"{Path(hier_dir) / 'levels.json'}: field 'checksum' is not the one of the template in "
+                        f"{prepared_dir} (built from another template or algorithm version); "
+                        f"{_build_hint('hierarchy', cfg)}")
+
+
 def load_run_data(cfg: DictConfig) -> RunData:
     """Load the prepared dataset, sphere map and hierarchy named by ``cfg.paths``."""
     prepared_dir = _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)
@@ -134,6 +150,7 @@ def load_run_data(cfg: DictConfig) -> RunData:
     check_sphere_map_matches(sph, cfg, sphere_dir)
     hier = load_hierarchy(hier_dir)
     V = np.asarray(prep.template_V, dtype=np.float64)
+    check_hierarchy_matches(hier_dir, hier.checksum, V, prep.F, prepared_dir, cfg)
     if len(sph["sphere"]) != len(V):
         raise UserError(
             f"{sphere_dir}: sphere map has {len(sph['sphere'])} vertices but the template in {prepared_dir} has {len(V)}; "

@@ -215,6 +215,22 @@ def case_sphere_mismatch(tmp):
     return call, _run_outputs(out)
 
 
+def case_hierarchy_of_another_template(tmp):
+    import json
+
+    from data_pipelines.hierarchy import template_checksum
+    from data_pipelines.mesh_io import read_mesh
+
+    root = _run_inputs(tmp)
+    levels = next((root / "hierarchy").iterdir()) / "levels.json"
+    V, F = read_mesh(next((root / "prepared").iterdir()) / "template.ply")
+    meta = json.loads(levels.read_text())
+    meta["checksum"] = template_checksum(V + 1e-3, F)         # same counts, another template
+    levels.write_text(json.dumps(meta))
+    call, out = _train(tmp, data_root=root)
+    return call, _run_outputs(out)
+
+
 def case_read_only_results(tmp):
     ro = Path("/sys/sisbench-results")
     if not Path("/sys").is_dir() or os.access("/sys", os.W_OK) and _can_create(ro):
@@ -316,6 +332,10 @@ CASES: dict[str, Case] = {
         r"prepared dataset not found \(cfg\.paths\.prepared\); build it with `python -m data_pipelines\.prepare"),
     "sphere_mismatch": Case("train", "sphere map of 500 vertices for a 540-vertex template",
         case_sphere_mismatch, r"sphere map has 500 vertices but the template in .* has 540"),
+    "hierarchy_mismatch": Case("train", "a hierarchy whose checksum is another template's (same vertex count)",
+        case_hierarchy_of_another_template,
+        r"levels\.json: field 'checksum' is not the one of the template in .*; build it with "
+        r"`python -m data_pipelines\.hierarchy"),
     "sphere_map_mismatch": Case("train", "sphere_map=balanced on a sphere map built with map_method auto",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "sphere_map=balanced")),
         r"sphere\.npz: field 'map_method' is 'auto' but the run's sphere_map is 'balanced'; build it with "
