@@ -204,6 +204,7 @@ stages:
       - benchmarks/claims.py
       - benchmarks/curves.py
       - benchmarks/plots_compare.py
+      - data_pipelines/sampling.py   # the points the sampler draws (super-resolution table)
       - ${paths.data}/sphere
       - ${paths.data}/prepared
     params:
