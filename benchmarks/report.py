@@ -470,18 +470,18 @@ def published_dir(run: Run, out_root: Path) -> str:
     return str(dst) if a.is_file() and b.is_file() and a.read_bytes() == b.read_bytes() else ""
 
 
-def report_comparisons(runs: Sequence[Run], out_root: Path, cfg, published_root: Path | None = None) -> tuple[list[Path], Any]:
+def report_comparisons(runs: Sequence[Run], out_root: Path, cfg, published: Mapping[str, str] | None = None
+                       ) -> tuple[list[Path], Any]:
     """tables/comparisons.{csv,md}, claims.{csv,md}, plots/learning_curves.{png,pdf} (issue 10), written
-    under ``out_root``; ``published_root``: the results folder whose ``runs/`` holds the published copies
-    (default ``out_root``)."""
+    under ``out_root``; ``published``: run folder → its copy in git (``published_dir``), for the
+    ``a_published`` / ``b_published`` columns."""
     from benchmarks import claims, comparisons, curves, plots_compare
 
     records = [comparisons.load_run(Path(r.run_dir), r.metrics, {"task": r.task, "dataset": r.dataset, "method": r.method})
                for r in runs if r.metrics is not None]
     comp = comparisons.comparisons_frame(records, cfg)
-    pub = {str(r.run_dir): published_dir(r, published_root or out_root) for r in runs}
     for side in ("a", "b"):
-        comp[f"{side}_published"] = [pub.get(str(x), "") for x in comp[f"{side}_run"]]
+        comp[f"{side}_published"] = [(published or {}).get(str(x), "") for x in comp[f"{side}_run"]]
     written = comparisons.write_comparisons(comp, Path(out_root) / "tables", cfg)
     written += claims.write_claims(claims.claims_frame(comp, cfg), out_root, cfg)
     lc = []
@@ -556,7 +556,7 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
     from benchmarks import plots_compare
     from benchmarks.comparisons import CompareConfig
 
-    more, comp = report_comparisons([*recon, *sr], stage, compare or CompareConfig(), published_root=out_root)
+    more, comp = report_comparisons([*recon, *sr], stage, compare or CompareConfig(), published=pub)
     written += more
     written += plots_compare.plot_paired(comp, "sis_local", ["bci"], fig / "super_resolution",
                                          "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
