@@ -152,8 +152,8 @@ def same_faces(A: np.ndarray, B: np.ndarray) -> bool:
         return False
     if np.array_equal(A, B):
         return True
-    key = lambda F: np.unique(np.sort(F, axis=1), axis=0)  # noqa: E731
-    return len(key(A)) == len(A) and np.array_equal(key(A), key(B))
+    a = np.unique(np.sort(A, axis=1), axis=0)          # each sorted key once (was twice for A)
+    return len(a) == len(A) and np.array_equal(a, np.unique(np.sort(B, axis=1), axis=0))
 
 
 def read_mesh(path: str | os.PathLike) -> tuple[np.ndarray, np.ndarray]:
