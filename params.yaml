@@ -17,6 +17,7 @@ train:
   lr: 0.001
   lr_decay: 0.98
   weight_decay: 5.0e-05
+  no_decay: per_vertex
   laplacian: uniform_l1
   laplacian_weight: 0.05
   device: auto
@@ -92,5 +93,9 @@ variant_settings:
     reconstruction: uniform_l1
     super_resolution: uniform_l1
   laplacian_weight: 0.05
+  weight_decay:
+    reconstruction: 5.0e-05
+    super_resolution: 5.0e-05
+  no_decay: per_vertex
   sr_normalize: true
   body_parts: 6

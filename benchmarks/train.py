@@ -23,6 +23,7 @@ if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at
 
     reexec_tuned()
 
+import inspect
 import logging
 import math
 import sys
@@ -80,9 +81,13 @@ class TrainingDiverged(UserError):
 # ------------------------------------------------------------------------------- pieces
 
 
-def param_groups(model: torch.nn.Module, weight_decay: float) -> list[dict]:
-    """Weight decay on every trainable parameter except those named by ``model.no_weight_decay()``."""
-    excluded = set(model.no_weight_decay()) if hasattr(model, "no_weight_decay") else set()
+def param_groups(model: torch.nn.Module, weight_decay: float, no_decay: str = "per_vertex") -> list[dict]:
+    """Weight decay on every trainable parameter except those named by
+    ``model.no_weight_decay(no_decay)`` (``train.no_decay``; a method of one's own may take no rule)."""
+    excluded = set()
+    if hasattr(model, "no_weight_decay"):
+        takes_rule = len(inspect.signature(model.no_weight_decay).parameters) > 0
+        excluded = set(model.no_weight_decay(no_decay) if takes_rule else model.no_weight_decay())
     named = [(n, p) for n, p in model.named_parameters() if p.requires_grad]
     unknown = excluded - {n for n, _ in named}
     if unknown:
@@ -206,7 +211,8 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     ck_dir = out / "checkpoints"
     last_path, best_path = ck_dir / "last.pt", ck_dir / "best.pt"
     fp = fingerprint(cfg)
-    opt = torch.optim.Adam(param_groups(model, float(tc.weight_decay)), lr=float(tc.lr))
+    opt = torch.optim.Adam(param_groups(model, float(tc.weight_decay), str(tc.get("no_decay", "per_vertex"))),
+                           lr=float(tc.lr))
     sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
     loss_fn = make_loss(cfg, data, device)
     chosen = resolve_precision(tc.get("precision", "fp32"), device)   # auto → bf16 only where native and faster

@@ -38,7 +38,8 @@ train:
   batch_size: 64
   lr: 1.0e-3
   lr_decay: 0.98          # StepLR gamma, step 1 epoch
-  weight_decay: 5.0e-5    # not on parameters the method lists in no_weight_decay()
+  weight_decay: ${variant_settings.weight_decay.${task.name}}   # coupled Adam decay (SPEC §5: 5e-5)
+  no_decay: ${variant_settings.no_decay}   # per_vertex (SPEC §5) | reference (the code's `adjweight`): exempt parameters
   laplacian: ${variant_settings.laplacian.${task.name}}   # uniform_l1 | combinatorial_l2 | off (variant: per task)
   laplacian_weight: ${variant_settings.laplacian_weight}  # γ
   device: auto            # auto = cuda if available else cpu

@@ -27,6 +27,7 @@ from data_pipelines.errors import UserError
 
 
 TASKS = ("reconstruction", "super_resolution")
+NO_DECAY_RULES = ("per_vertex", "reference")     # train.no_decay (MeshMethod.no_weight_decay)
 
 
 class MeshMethod(nn.Module):
@@ -82,10 +83,19 @@ class MeshMethod(nn.Module):
             raise UserError(f"params.count: unknown value {kind!r} (expected 'decoder' or 'total')")
         return self.decoder_parameters() if kind == "decoder" else self.total_parameters()
 
-    def no_weight_decay(self) -> list[str]:
-        """Per-vertex mixing matrices (LSA-Conv) and per-vertex coefficients (LSA-small): no weight
-        decay (SPEC §5; the reference code exempts exactly its ``adjweight`` parameters)."""
-        return [n for n, _ in self.named_parameters() if n.split(".")[-1] == "adjweight"]
+    def no_weight_decay(self, rule: str = "per_vertex") -> list[str]:
+        """Parameters without weight decay (``train.no_decay``), as each layer lists them in its
+        ``no_decay`` map. ``per_vertex`` (SPEC §5): the per-vertex parameters — LSA-Conv's per-vertex
+        mixing matrices, LSA-small's per-vertex coefficients. ``reference``: what the author's code
+        exempts, every parameter it names ``adjweight`` — LSA-Conv's per-vertex matrices and
+        LSA-small's 8 shared bases (its per-vertex coefficients are decayed there)."""
+        if rule not in NO_DECAY_RULES:
+            raise UserError(f"train.no_decay: unknown value {rule!r} (expected one of {NO_DECAY_RULES})")
+        out = []
+        for prefix, module in self.named_modules():
+            for name in getattr(module, "no_decay", {}).get(rule, ()):
+                out.append(f"{prefix}.{name}" if prefix else name)
+        return out
 
     # -- batch checks ----------------------------------------------------------------------------
     def check_x(self, batch: dict) -> torch.Tensor:

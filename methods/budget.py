@@ -8,10 +8,12 @@ Targets: face 378,000 and body 547,000 (paper Table I) for the four Table I meth
 overrides the target; ``params.scale`` scales the paper's (the ``quick`` profile: 1/8).
 
 Free widths and the fixed parts of each decoder (defaults per dataset family):
-* ``sis``: per-part MLP depths fixed by the layout (face: largest part D5, the smaller parts D3 at
-  80/256 of its width — the reference code's COMA head/eyes; body: 6 parts at one width, the 4
-  largest D5 and 2 D4 — the paper's "131 channels, 5 or 6 layers"; 10 parts as in the reference
-  code: head and torso D5, the rest D4); free: the width W (smaller parts round(W·ratio)).
+* ``sis``: per-part MLP depths fixed by the layout (face: the head D5, the smaller parts D3 at
+  80/256 of its width — the reference code's COMA head/eyes; body: 6 parts at one width, 4 D5 and
+  2 D4 — the paper's "131 channels, 5 or 6 layers" —: head, torso and the larger mirror pair; 10
+  parts as in the reference code: head and torso D5, the rest D4; parts chosen by name, mirror
+  pairs alike, by size where the data names no parts); free: the width W (smaller parts
+  round(W·ratio)).
 * ``tdeform``: depth fixed (face 6, body 8, as the reference code); free: W.
 * ``lsa_small``: channels [128, c1, 32, 32, 16, 3] (face, c1 = 64) / [128, c1, 64, 32, 16, 3]
   (body, c1 = 92); ``feastnet``: [128, c1, 64, 48, 32, 3] (the reference's feast list, c1 = 88);
@@ -71,9 +73,11 @@ def resolve_target(family: str, budget: int | None = None, scale: float = 1.0) -
 # ---------------------------------------------------------------------------------------------
 # analytic counts
 # ---------------------------------------------------------------------------------------------
-def sis_decoder_params(depths: Sequence[int], widths: Sequence[int], latent: int = 64) -> int:
-    """Σ over parts of MLP(in = latent + 40, D_p, W_p → 3) (paper Eq. 4)."""
-    return sum(mlp_params(latent + N_FOURIER, d, w) for d, w in zip(depths, widths))
+def sis_decoder_params(depths: Sequence[int], widths: Sequence[int], latent: int = 64,
+                       n_fourier: int = N_FOURIER) -> int:
+    """Σ over parts of MLP(in = latent + n_fourier, D_p, W_p → 3) (paper Eq. 4; n_fourier = 4 ×
+    ``method.n_freqs``, 40 by default)."""
+    return sum(mlp_params(latent + n_fourier, d, w) for d, w in zip(depths, widths))
 
 
 def tdeform_decoder_params(depth: int, width: int, latent: int = 64) -> int:
@@ -102,8 +106,10 @@ def feastnet_decoder_params(level_sizes: Sequence[int], channels: Sequence[int],
     return total + sum(feast_params(ch[i], ch[i + 1], heads) for i in range(len(ch) - 1))
 
 
-def mixer_params(n_parts: int, n_bases: int = 32, geo_dim: int = 163) -> int:
-    """Reference-code fusion: per part Linear(163→32) + Linear(163→1); one shared bank 32×4×4."""
+def mixer_params(n_parts: int, n_bases: int = 32, n_fourier: int = N_FOURIER) -> int:
+    """Reference-code fusion: per part Linear(geo→n_bases) + Linear(geo→1), geo = 4·n_fourier + 3
+    (163 at the default 40 features); one shared bank n_bases×4×4."""
+    geo_dim = 4 * n_fourier + 3
     return n_parts * (geo_dim * n_bases + n_bases + geo_dim + 1) + n_bases * 16
 
 
@@ -113,32 +119,72 @@ def sis_local_dims(fusion: str, feat: int = 64) -> int:
 
 
 def sis_local_params(dec_depths, dec_widths, enc_depths, enc_widths, fusion: str,
-                     feat: int = 64) -> tuple[int, int]:
-    """(decoder, total) of ``sis_local``: decoder = per-part decoders (+ mixer); total adds the
-    per-part point encoders [γ (40), f1(xyz) (40)] → 64 and f1 = Linear(3 → 40)."""
-    dec = sum(mlp_params(sis_local_dims(fusion, feat) + N_FOURIER, d, w) for d, w in zip(dec_depths, dec_widths))
+                     feat: int = 64, n_fourier: int = N_FOURIER, n_bases: int = 32) -> tuple[int, int]:
+    """(decoder, total) of ``sis_local``: decoder = per-part decoders (+ mixer of ``n_bases``);
+    total adds the per-part point encoders [γ (n_fourier), f1(xyz) (n_fourier)] → feat and
+    f1 = Linear(3 → n_fourier)."""
+    dec = sum(mlp_params(sis_local_dims(fusion, feat) + n_fourier, d, w) for d, w in zip(dec_depths, dec_widths))
     if fusion == "mixer":
-        dec += mixer_params(len(dec_depths))
-    enc = sum(mlp_params(2 * N_FOURIER, d, w, feat) for d, w in zip(enc_depths, enc_widths))
-    return dec, dec + enc + 3 * N_FOURIER + N_FOURIER
+        dec += mixer_params(len(dec_depths), n_bases, n_fourier)
+    enc = sum(mlp_params(2 * n_fourier, d, w, feat) for d, w in zip(enc_depths, enc_widths))
+    return dec, dec + enc + 3 * n_fourier + n_fourier
 
 
 # ---------------------------------------------------------------------------------------------
 # default layouts
 # ---------------------------------------------------------------------------------------------
-def sis_layout(part_sizes: Sequence[int], family: str) -> tuple[list[int], list[float]]:
-    """Per-part (depths, width ratios) of the SIS decoders for a dataset family (see module doc)."""
+def _mirror_key(name: str) -> str:
+    """A part name without its side (``left_arm`` / ``r_foot`` → ``arm`` / ``foot``)."""
+    for side in ("left_", "right_", "l_", "r_"):
+        if name.startswith(side):
+            return name[len(side):]
+    for side in ("_left", "_right", "_l", "_r"):
+        if name.endswith(side):
+            return name[: -len(side)]
+    return name
+
+
+def deep_parts(part_sizes: Sequence[int], n_deep: int, part_names: Sequence[str] | None = None,
+               named: Sequence[str] = ("head", "torso")) -> list[int]:
+    """The ``n_deep`` parts that get the deeper decoder: the parts named in ``named`` first (the
+    reference code gives its DFAUST head and torso D5 by name), then the rest in order of size with
+    mirror-image parts (``left_x`` / ``right_x``) taken together or not at all, so that a pair never
+    gets two different decoders because one side has a few more vertices. Without names (or with
+    names that do not match the parts): the ``n_deep`` largest parts."""
     sizes = np.asarray(part_sizes)
-    P = len(sizes)
-    order = np.argsort(-sizes, kind="stable")
+    names = [str(n).lower() for n in part_names] if part_names and len(part_names) == len(sizes) else []
+    if not names:
+        return sorted(int(p) for p in np.argsort(-sizes, kind="stable")[:n_deep])
+    chosen = [i for w in named for i, n in enumerate(names) if n == w][:n_deep]
+    groups: dict[str, list[int]] = {}
+    for i, n in enumerate(names):
+        if i not in chosen:
+            groups.setdefault(_mirror_key(n), []).append(i)
+    for g in sorted(groups.values(), key=lambda g: (-max(sizes[i] for i in g), g[0])):
+        if len(chosen) + len(g) <= n_deep:
+            chosen += g
+    for p in np.argsort(-sizes, kind="stable"):        # odd leftovers: single parts by size
+        if len(chosen) < n_deep and int(p) not in chosen:
+            chosen.append(int(p))
+    return sorted(chosen)
+
+
+def sis_layout(part_sizes: Sequence[int], family: str,
+               part_names: Sequence[str] | None = None) -> tuple[list[int], list[float]]:
+    """Per-part (depths, width ratios) of the SIS decoders for a dataset family (see module doc).
+    Body: 6 parts → head, torso and the larger mirror pair D5 (the paper's 4 × D5 + 2 × D4), 10
+    parts → head and torso D5 (the reference code), the rest D4; face: the head (else the largest
+    part) D5 at full width, the others D3 at 80/256 (the reference code's COMA eyes)."""
+    P = len(part_sizes)
     if family == "body":
         n_deep = {6: 4, 10: 2}.get(P, int(math.ceil(P / 2)))
         depths = [4] * P
-        for p in order[:n_deep]:
+        for p in deep_parts(part_sizes, n_deep, part_names):
             depths[p] = 5
         return depths, [1.0] * P
     depths, ratios = [3] * P, [80 / 256] * P          # face / generic: COMA head + eyes
-    depths[order[0]], ratios[order[0]] = 5, 1.0
+    head = deep_parts(part_sizes, 1, part_names, named=("head",))[0]
+    depths[head], ratios[head] = 5, 1.0
     return depths, ratios
 
 
@@ -152,7 +198,8 @@ REFERENCE_SR_LAYOUT = {
 
 
 def reference_sr_layout(part_sizes: Sequence[int], family: str, target: int, fusion: str = "mixer",
-                        feat: int = 64, part_names: Sequence[str] | None = None
+                        feat: int = 64, part_names: Sequence[str] | None = None,
+                        n_fourier: int = N_FOURIER, n_bases: int = 32
                         ) -> tuple[list[int], list[int], list[int], list[int]]:
     """(enc_depths, enc_widths, dec_depths, dec_widths) per part of the reference code's SIS local,
     its depths and width proportions kept and every width scaled by one factor so that the decoder
@@ -163,16 +210,14 @@ def reference_sr_layout(part_sizes: Sequence[int], family: str, target: int, fus
     sizes = np.asarray(part_sizes)
     body = family == "body"
     big, small = REFERENCE_SR_LAYOUT["body" if body else "face"]
-    names = [str(n).lower() for n in part_names] if part_names and len(part_names) == len(sizes) else []
     wanted = ("head", "torso") if body else ("head",)
-    bigs = [i for i, n in enumerate(names) if n in wanted]
-    if len(bigs) != len(wanted):
-        bigs = [int(p) for p in np.argsort(-sizes, kind="stable")[:len(wanted)]]
+    bigs = deep_parts(sizes, len(wanted), part_names, named=wanted)
     cls = [big if p in bigs else small for p in range(len(sizes))]
     ed, dd = [c[0] for c in cls], [c[2] for c in cls]
     scaled = lambda ws, x: [max(1, int(round(w * x / big[3]))) for w in ws]  # noqa: E731
     ew, dw = [c[1] for c in cls], [c[3] for c in cls]
-    count = lambda x: sis_local_params(dd, scaled(dw, x), ed, scaled(ew, x), fusion, feat)[0]  # noqa: E731
+    count = lambda x: sis_local_params(dd, scaled(dw, x), ed, scaled(ew, x), fusion, feat,  # noqa: E731
+                                       n_fourier, n_bases)[0]
     x = _best_int(count, int(target))
     return ed, scaled(ew, x), dd, scaled(dw, x)
 
@@ -283,8 +328,9 @@ def decoder_target(target: int | None, count: str, level_sizes: Sequence[int], l
 
 def solve_sis(part_sizes: Sequence[int], family: str, target: int | None, latent: int = 64,
               depths: Sequence[int] | None = None, ratios: Sequence[float] | None = None,
-              width: int | None = None) -> tuple[list[int], list[int]]:
-    d0, r0 = sis_layout(part_sizes, family)
+              width: int | None = None, part_names: Sequence[str] | None = None,
+              n_fourier: int = N_FOURIER) -> tuple[list[int], list[int]]:
+    d0, r0 = sis_layout(part_sizes, family, part_names)
     depths = list(depths) if depths is not None else d0
     ratios = list(ratios) if ratios is not None else r0
     if len(depths) != len(part_sizes) or len(ratios) != len(part_sizes):
@@ -294,7 +340,7 @@ def solve_sis(part_sizes: Sequence[int], family: str, target: int | None, latent
     if width is not None or target is None:
         w = width if width is not None else (131 if family == "body" else 256)
         return depths, widths_of(int(w))
-    count = lambda ws: sis_decoder_params(depths, ws, latent)
+    count = lambda ws: sis_decoder_params(depths, ws, latent, n_fourier)
     w = _best_int(lambda w: count(widths_of(w)), target)
     widths = widths_of(w)
     # the common width's step can exceed ±1 % on small budgets: re-tune the width of one class of
@@ -339,15 +385,16 @@ def solve_tdeform(target: int, depth: int, latent: int = 64, depth_free: bool = 
 
 
 def solve_sis_local_matched(depths: Sequence[int], widths: Sequence[int], fusion: str, reference: str = "paper",
-                            feat: int = 64) -> tuple[list[int], int]:
+                            feat: int = 64, n_fourier: int = N_FOURIER, n_bases: int = 32
+                            ) -> tuple[list[int], int]:
     """(widths, target): decoder widths for ``sis_local`` with ``fusion`` whose decoder count matches
     the ``reference`` fusion's at (``depths``, ``widths``) — the budget-matched ablation (issue 10):
     SIS w/o's 104-wide input has a smaller first layer than the fused 299-wide one, so at equal
     widths its decoder is about half the size. Widths scale by a common factor (proportions kept),
     then single parts (narrowest first) are re-tuned until inside ±1 %."""
     depths, widths = [int(d) for d in depths], [int(w) for w in widths]
-    target = sis_local_params(depths, widths, depths, widths, reference, feat)[0]
-    count = lambda ws: sis_local_params(depths, ws, depths, widths, fusion, feat)[0]
+    target = sis_local_params(depths, widths, depths, widths, reference, feat, n_fourier, n_bases)[0]
+    count = lambda ws: sis_local_params(depths, ws, depths, widths, fusion, feat, n_fourier, n_bases)[0]
     wmax = max(widths)
     scaled = lambda x: [max(1, int(round(w * x / wmax))) for w in widths]
     out = scaled(_best_int(lambda x: count(scaled(x)), target))

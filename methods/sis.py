@@ -12,8 +12,8 @@ query point (identical to the plain MLP on the concatenation, just factored).
 
 Widths: ``widths``/``depths`` lists (one entry per part) or, when absent, the budget solver
 (``methods.budget.solve_sis``: face = head D5 + smaller parts D3 at 80/256 width — the reference
-code's COMA 256/80 = 377,289; body = 6 parts one width, 4 at D5 + 2 at D4 — the paper's W131 =
-547,074). Reference-code differences: Fourier scale 2π (``fourier_scale: 2pi``); DFAUST with 10 parts
+code's COMA 256/80 = 377,289; body = 6 parts one width, 4 at D5 (head, torso, the larger mirror
+pair) + 2 at D4 — the paper's W131 = 547,074). Reference-code differences: Fourier scale 2π (``fourier_scale: 2pi``); DFAUST with 10 parts
 at W101 (``dataset.parts``).
 """
 from __future__ import annotations
@@ -52,8 +52,10 @@ def check_part_list(name: str, values, n_parts: int, method: str) -> list | None
 
 
 def resolve_sis_widths(context, family: str, method: str, depths, widths, width, width_ratios, budget,
-                       budget_scale, count, latent, encoder_channels=DEFAULT_CHANNELS):
-    """(depths, widths, decoder target) per part from config lists or the budget solver."""
+                       budget_scale, count, latent, encoder_channels=DEFAULT_CHANNELS, n_fourier: int = 40):
+    """(depths, widths, decoder target) per part from config lists or the budget solver (its layout
+    picks the deep parts by the data's part names, ``context.part_names``, where it has them)."""
+    names = getattr(context, "part_names", None)
     P = context.n_parts
     depths = check_part_list("depths", depths, P, method)
     widths = check_part_list("widths", widths, P, method)
@@ -64,9 +66,9 @@ def resolve_sis_widths(context, family: str, method: str, depths, widths, width,
             target = decoder_target(resolve_target(family, budget, budget_scale), count,
                                     context.level_sizes, latent, encoder_channels, method)
         depths, widths = solve_sis(context.part_sizes, family, target, latent, depths,
-                                   width_ratios, width)
+                                   width_ratios, width, names, n_fourier)
     elif depths is None:
-        depths = solve_sis(context.part_sizes, family, None, latent)[0]
+        depths = solve_sis(context.part_sizes, family, None, latent, part_names=names)[0]
     return [int(d) for d in depths], [int(w) for w in widths], target
 
 
@@ -82,7 +84,7 @@ class SIS(MeshMethod):
         super().__init__(context, name, family)
         self.depths, self.widths, self.budget_target = resolve_sis_widths(
             context, self.family, self.method_name, depths, widths, width, width_ratios, budget, budget_scale,
-            count, latent, encoder_channels)
+            count, latent, encoder_channels, 4 * n_freqs)
         self.n_freqs, self.scale, self.latent = n_freqs, _scale(fourier_scale), latent
         self.encoder = MeshEncoder(context, latent, encoder_channels)
         self.groups = group_parts(self.depths, self.widths)

@@ -65,15 +65,16 @@ class SISLocal(MeshMethod):
         # widths follow the budget solved for ``sis`` (target reported as None: not a Table I method)
         self.depths, self.widths, _ = resolve_sis_widths(
             context, self.family, self.method_name, depths, widths, width, width_ratios, budget, budget_scale,
-            count, 64)   # same solve as sis (incl. params.count=total: sis's decoder share)
+            count, 64, n_fourier=4 * n_freqs)   # same solve as sis (incl. params.count=total: sis's decoder share)
         P = context.n_parts
         if layout == "reference":
             # the reference code's own encoder/decoder layout (variant=reference), scaled to the paper
             # SIS local's decoder count at this budget; explicit depths/widths/enc_* still win
-            target = sis_local_params(self.depths, self.widths, self.depths, self.widths, "paper", feat)[0]
+            target = sis_local_params(self.depths, self.widths, self.depths, self.widths, "paper", feat,
+                                      4 * n_freqs, n_bases)[0]
             # solved for the code's mixer, so that sis_wo_fusion shares sis_local's widths as in the paper variant
             ed, ew, dd, dw = reference_sr_layout(context.part_sizes, self.family, target, "mixer", feat,
-                                                 getattr(context, "part_names", None))
+                                                 getattr(context, "part_names", None), 4 * n_freqs, n_bases)
             enc_depths, enc_widths = enc_depths or ed, enc_widths or ew
             if widths is None and width is None:
                 self.depths, self.widths = list(depths or dd), dw
@@ -87,7 +88,8 @@ class SISLocal(MeshMethod):
         if match_budget and fusion != match_fusion:
             # budget-matched ablation: decoder widths re-solved to the count of the decoder with fusion
             # match_fusion at these widths (the variant's SIS local; encoders unchanged)
-            self.widths, self.budget_target = solve_sis_local_matched(self.depths, self.widths, fusion, match_fusion, feat)
+            self.widths, self.budget_target = solve_sis_local_matched(self.depths, self.widths, fusion, match_fusion,
+                                                                      feat, 4 * n_freqs, n_bases)
         nf = 4 * n_freqs
         self.f1 = nn.Linear(3, nf)
         self.enc_groups = group_parts(self.enc_depths, self.enc_widths)

@@ -138,3 +138,38 @@ def test_budget_matched_ablation_widths():
     assert target == fused and matched != widths
     got = sis_local_params(depths, matched, depths, widths, "none")[0]
     assert abs(got - fused) <= 0.01 * fused
+
+
+PARTS6 = ["head", "torso", "left_arm", "right_arm", "left_leg", "right_leg"]
+PARTS10 = PARTS6 + ["left_hand", "right_hand", "left_foot", "right_foot"]
+
+
+def test_body_layout_picks_parts_by_name_and_keeps_mirror_pairs_alike():
+    # synth_body full sizes: the arms differ by 10 vertices, the legs are the larger pair
+    sizes6 = [502, 2751, 592, 602, 1233, 1210]
+    assert B.sis_layout(sizes6, "body", PARTS6)[0] == [5, 5, 4, 4, 5, 5]
+    # arms (with hands) larger than legs: the arms are the deep pair
+    assert B.sis_layout([900, 2000, 1300, 1290, 700, 710], "body", PARTS6)[0] == [5, 5, 5, 5, 4, 4]
+    # the reference code's 10 parts: head and torso D5 whatever their sizes (shared notes §3.2)
+    sizes10 = [502, 2751, 400, 410, 900, 880, 192, 192, 333, 330]
+    assert B.sis_layout(sizes10, "body", PARTS10)[0] == [5, 5] + [4] * 8
+    assert B.reference_sr_layout(sizes10, "body", 200_000, part_names=PARTS10)[0][:3] == [6, 6, 4]
+    # no names: the largest parts, as before
+    assert B.sis_layout(sizes6, "body")[0] == [4, 5, 4, 5, 5, 5]
+    # the face: the head by name even where an unnamed-size rule would pick another part
+    assert B.sis_layout([100, 500, 90], "face", ["head", "skin", "eye"])[0] == [5, 3, 3]
+    # the paper's count is unchanged: 4 × D5 + 2 × D4 at W131
+    d = B.sis_layout(sizes6, "body", PARTS6)[0]
+    assert B.sis_decoder_params(d, [131] * 6) == 547_074
+
+
+def test_solver_counts_the_configured_fourier_features(coma):
+    for n_freqs in (5, 16):
+        m = SIS(coma, n_freqs=n_freqs)
+        assert abs(m.decoder_parameters() - 378_000) <= 0.01 * 378_000, (n_freqs, m.decoder_parameters())
+    ctx = TemplateContext.from_sizes(1300, [1000, 150, 150], [1300, 325, 82, 21], name="synth_face")
+    for n_freqs, fusion in ((5, "none"), (16, "paper"), (5, "mixer")):
+        m = SISLocal(ctx, fusion=fusion, n_freqs=n_freqs, budget_scale=0.375, match_budget=fusion != "paper",
+                     n_bases=16)
+        got = m.decoder_parameters()
+        assert m.budget_target is None or abs(got - m.budget_target) <= 0.01 * m.budget_target, (n_freqs, fusion, got)

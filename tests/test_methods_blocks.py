@@ -109,7 +109,7 @@ def test_lsa_conv_identity_init_is_plain_gather_and_counts():
     want_s = torch.nn.functional.elu(small.linear(torch.nn.functional.elu(g)))
     torch.testing.assert_close(small(x)[:, :6], want_s)          # Σ_s (1/8)·I = I at init
     small(x).sum().backward()
-    assert small.adjweight.grad.abs().sum() > 0 and small.bases.grad.abs().sum() > 0
+    assert small.coefficients.grad.abs().sum() > 0 and small.bases.grad.abs().sum() > 0
 
 
 def _lsa_formula(x, nb, A, linear, act, residual=None):
@@ -138,7 +138,7 @@ def test_lsa_convs_equal_the_formula_on_fixed_weights_forward_and_gradients(act)
         if isinstance(conv, LSAConv):
             A, res = conv.adjweight[:6], conv.residual
         else:
-            A, res = torch.einsum("ns,skt->nkt", conv.adjweight[:6], conv.bases), None
+            A, res = torch.einsum("ns,skt->nkt", conv.coefficients[:6], conv.bases), None
         want = _lsa_formula(x, nb, A, conv.linear, act, res)
         w = torch.randn_like(want)
         grads_want = torch.autograd.grad((want * w).sum(), [x, *conv.parameters()])

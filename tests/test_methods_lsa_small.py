@@ -26,7 +26,17 @@ def test_shapes_gradients_counts(mesh):
     assert y.shape == (2, ctx.n_vertices, 3)
     assert grads_everywhere(m, (y - x).abs().mean()) == []
     assert m.decoder_parameters() == lsa_small_decoder_params(ctx.level_sizes, [32, 16, 16, 3])
-    assert set(m.no_weight_decay()) >= {n for n, _ in m.named_parameters() if "adjweight" in n}
+    names = {n for n, _ in m.named_parameters()}
+    per_vertex, reference = set(m.no_weight_decay("per_vertex")), set(m.no_weight_decay("reference"))
+    enc = {n for n in names if n.startswith("encoder.") and n.endswith(".adjweight")}
+    assert enc and enc <= per_vertex and enc <= reference            # LSA-Conv's per-vertex matrices
+    # SPEC §5: LSA-small's per-vertex coefficients exempt, its shared bases decayed; the reference
+    # code (PaiConvSmall: the bank is its `adjweight`) the other way round
+    assert per_vertex - enc == {n for n in names if n.endswith(".coefficients")} != set()
+    assert reference - enc == {n for n in names if n.startswith("decoder") and n.endswith(".bases")} != set()
+    assert set(m.no_weight_decay()) == per_vertex
+    with pytest.raises(UserError, match="train.no_decay"):
+        m.no_weight_decay("none")
     with pytest.raises(UserError, match="not continuous"):
         m.decode(m.encode({"x": x}), {"part": ctx.part, "sphere": ctx.sphere})
     rows = torch.tensor([3, 1, 4])

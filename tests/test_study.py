@@ -68,6 +68,7 @@ def test_paper_variant_is_the_previous_default():
         assert cfg.variant_name == "paper" and cfg.method.fourier_scale == "pi"
         assert cfg.train.laplacian == "uniform_l1" and cfg.train.laplacian_weight == 0.05
         assert cfg.task.normalize is True
+        assert cfg.train.weight_decay == pytest.approx(5e-5) and cfg.train.no_decay == "per_vertex"
     assert compose_cfg(["method=sis_local"]).method.fusion == "paper"
     assert compose_cfg(["method=sis_local"]).method.layout == "paper"
     assert compose_cfg(["dataset=synth_body"]).dataset.parts == 6
@@ -80,10 +81,13 @@ def test_reference_variant_sets_every_code_difference():
     assert (sr.method.fusion, sr.method.fourier_scale, sr.method.layout) == ("mixer", "2pi", "reference")
     assert sr.task.normalize is False and sr.train.laplacian == "combinatorial_l2"
     assert sr.train.laplacian_weight == 0.05 and sr.dataset.parts == 10
+    # the code's 5e-5 decay on its 20·L1 + Lap = 2.5e-6 on that loss divided by 20 (Adam: scale-free step)
+    assert sr.train.weight_decay == pytest.approx(2.5e-6) and sr.train.no_decay == "reference"
     wo = compose_cfg(ref + ["task=super_resolution", "method=sis_wo_fusion"])
     assert wo.method.fusion == "none" and wo.method.fourier_scale == "2pi"   # the ablation stays an ablation
     rec = compose_cfg(ref + ["method=sis"])
     assert rec.train.laplacian == "off" and rec.task.normalize is True and rec.method.fourier_scale == "2pi"
+    assert rec.train.weight_decay == pytest.approx(5e-5)      # its reconstruction loop: plain L1, 5e-5
     # its own data (10-part body), runs and results: nothing of the paper variant is overwritten
     assert (str(rec.paths.data), str(rec.paths.runs), str(rec.paths.results)) == (
         "data/reference", "runs/reference", "results/reference")

@@ -13,5 +13,9 @@ variant_settings:
     reconstruction: uniform_l1
     super_resolution: uniform_l1
   laplacian_weight: 0.05
+  weight_decay:            # per task: 5e-5 (the reference code's value; the paper: "weight decay")
+    reconstruction: 5.0e-5
+    super_resolution: 5.0e-5
+  no_decay: per_vertex     # SPEC §5: no decay on per-vertex parameters (LSA-Conv matrices, LSA-small coefficients)
   sr_normalize: true       # super-resolution on standardised coordinates
   body_parts: 6            # head, torso, 2 arms, 2 legs

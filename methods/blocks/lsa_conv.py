@@ -56,6 +56,8 @@ class LSAConv(nn.Module):
         n = neighbours.shape[0]
         k = neighbours.shape[1]
         self.adjweight = nn.Parameter(torch.eye(k).repeat(n + 1, 1, 1))   # per-vertex K×K (+ dummy)
+        # exempt from weight decay (``train.no_decay``): per vertex, and the code's ``adjweight``
+        self.no_decay = {"per_vertex": ("adjweight",), "reference": ("adjweight",)}
         self.linear = nn.Linear(k * c_in, c_out)
         self.residual = nn.Linear(c_in, c_out)
         self.act = activation
@@ -79,15 +81,19 @@ class LSASmallConv(nn.Module):
         super().__init__()
         self.register_buffer("nbr", neighbours.long(), persistent=False)
         n, k = neighbours.shape
-        self.adjweight = nn.Parameter(torch.full((n + 1, bases), 1.0 / bases))  # coefficients c_{n,s}
-        self.bases = nn.Parameter(torch.eye(k).repeat(bases, 1, 1))
+        self.coefficients = nn.Parameter(torch.full((n + 1, bases), 1.0 / bases))  # c_{n,s}, per vertex
+        self.bases = nn.Parameter(torch.eye(k).repeat(bases, 1, 1))                # B_s, shared
+        # exempt from weight decay (``train.no_decay``): SPEC §5 exempts the per-vertex parameters;
+        # the reference code's PaiConvSmall names its shared bank ``adjweight`` and exempts that,
+        # decaying the per-vertex coefficients (its ``v``)
+        self.no_decay = {"per_vertex": ("coefficients",), "reference": ("bases",)}
         self.linear = nn.Linear(k * c_in, c_out)
         self.act = activation
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         x = _zero_dummy(x)
         n = self.nbr.shape[0]
-        a = torch.einsum("ns,skt->nkt", self.adjweight[:n], self.bases)
+        a = torch.einsum("ns,skt->nkt", self.coefficients[:n], self.bases)
         y = self.linear(F.elu(_mix(x, self.nbr, a)))
         if self.act == "elu":
             y = F.elu(y)
