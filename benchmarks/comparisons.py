@@ -317,8 +317,32 @@ def comparisons_frame(records: Iterable[PairedRun], cfg: CompareConfig = Compare
             if a is None or b is None:
                 continue
             for p in (SR_POINTS if task == SUPER_RESOLUTION else (None,)):
-                rows.append(compare_pair(a, b, metric, p, cfg))
+                if a.seeds != b.seeds:   # nothing to pair seed by seed: the row says so, the report goes on
+                    rows.append(unpaired_row(a, b, metric, p, f"n/a: seeds differ ({list(a.seeds)} vs {list(b.seeds)})"))
+                else:
+                    rows.append(compare_pair(a, b, metric, p, cfg))
     return pd.DataFrame(rows, columns=COLUMNS)
+
+
+def unpaired_row(a: PairedRun, b: PairedRun, metric: str, points: str | None, why: str) -> dict[str, Any]:
+    """A comparisons row for two runs that cannot be paired (e.g. trained with different seeds):
+    each run's own mean, no difference interval, ``verdict`` = ``why``."""
+    def mean(r: PairedRun, other: PairedRun) -> float:
+        if metric == "time_s":
+            return float(np.mean([m.get("test_set_inference_s", math.nan) for m in r.per_seed]))
+        return float(per_mesh(r, metric, points, other).mean())
+    a_mean, b_mean = mean(a, b), mean(b, a)
+    ref = (a_mean + b_mean) / 2.0
+    return {
+        "dataset": a.dataset, "task": a.task, "metric": metric, "points": int(points) if points else "",
+        "a": a.method, "b": b.method, "n_meshes": a.per_seed[0].get("n_test"),
+        "n_seeds": min(max(1, len(a.seeds)), max(1, len(b.seeds))), "n_subsets": "",
+        "a_mean": a_mean, "b_mean": b_mean, "mean_diff": a_mean - b_mean, "ci_low": math.nan, "ci_high": math.nan,
+        "seed_ci95": math.nan, "rel_diff": (a_mean - b_mean) / ref if ref else math.nan, "verdict": why,
+        "a_decoder_params": a.metrics.get("decoder_params"), "b_decoder_params": b.metrics.get("decoder_params"),
+        "a_converged": a.metrics.get("converged"), "b_converged": b.metrics.get("converged"),
+        "profile": a.profile, "size": a.size, "a_run": a.path, "b_run": b.path,
+    }
 
 
 # --------------------------------------------------------------------------------------------

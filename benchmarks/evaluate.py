@@ -13,6 +13,7 @@ if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at
 
 import logging
 import sys
+import time
 from pathlib import Path
 from typing import Any
 
@@ -29,6 +30,7 @@ from benchmarks.runtime import (
     config_diff,
     config_for_fingerprint,
     ensure_writable_dir,
+    environment_info,
     fingerprint,
     load_checkpoint,
     seed_everything,
@@ -37,7 +39,7 @@ from benchmarks.runtime import (
 )
 from benchmarks.timing import time_inference
 from data_pipelines.errors import UserError, report_user_errors
-from data_pipelines.mesh_io import save_json
+from data_pipelines.mesh_io import read_json, save_json
 
 log = logging.getLogger("benchmarks")
 
@@ -401,8 +403,17 @@ def load_run_weights(model, run: Path, cfg: DictConfig, device, purpose: str) ->
     return ck, which
 
 
+# what train writes into metrics.json about the training itself, kept when a run is re-scored
+TRAINING_KEYS = ("epochs_trained", "steps_trained", "best_epoch", "val_l2_mm", "train_s")
+
+
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
-    """Re-score the checkpoint in the run dir; writes metrics.json and timing.json there."""
+    """Re-score the checkpoint in the run dir; updates metrics.json and timing.json there: the
+    evaluation's keys are replaced, what training wrote (epochs, steps, best epoch, validation L2,
+    train_s; per-epoch times, precision) is kept."""
+    if cfg.get("seeds"):
+        raise UserError(f"seeds={list(cfg.seeds)}: evaluate one seed at a time (seed=<k>, one of them); "
+                        "`python -m benchmarks.train` with the same seeds re-aggregates their metrics")
     out = out_dir(cfg)
     ensure_writable_dir(out)
     attach_log_file(out / "evaluate.log")
@@ -412,8 +423,14 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
         ck, which = load_run_weights(model, out, cfg, device, "evaluate")
         extra = {"epochs_trained": int(ck.get("epochs_done", ck.get("epoch", 0))), "checkpoint": which,
                  "converged": _converged_of_run(out, cfg, device)}
+    t0 = time.perf_counter()
     res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)
-    metrics = {**labels(cfg, data), **extra, **res}
+    previous = read_json(out / "metrics.json") if (out / "metrics.json").is_file() else {}
+    trained = {k: previous[k] for k in TRAINING_KEYS if k in previous}   # training's, not the checkpoint's
+    metrics = {**labels(cfg, data), **extra, **trained, **res, "eval_s": time.perf_counter() - t0}
+    old_timing = read_json(out / "timing.json") if (out / "timing.json").is_file() else {}
+    timing = {**{k: old_timing[k] for k in ("epochs_s", "precision") if k in old_timing}, **timing,
+              "environment": environment_info(device)}
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)
     log.info("L2 %.4f mm (median %.4f) on %d test meshes", metrics["l2_mm_mean"], metrics["l2_mm_median"], metrics["n_test"])

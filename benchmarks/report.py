@@ -234,6 +234,29 @@ def _ordered(names, order: Sequence[str]) -> list[str]:
     return [n for n in order if n in names] + sorted(names - set(order))
 
 
+def run_timing(path: Path, metrics: Mapping[str, Any] | None) -> dict | None:
+    """The run's timing.json (its ``environment`` names the device column); for a run of several
+    seeds, which has none of its own, its seeds' (``seed<k>/timing.json``) when they agree on the
+    device, else one whose environment lists the devices they ran on."""
+    seeds = (metrics or {}).get("seeds") or []
+    paths = [path / "timing.json"] if (path / "timing.json").is_file() or not seeds else \
+        [path / f"seed{int(s)}" / "timing.json" for s in seeds]
+    found = []
+    for p in paths:
+        if not p.is_file():
+            continue
+        try:
+            found.append(json.loads(p.read_text()))
+        except json.JSONDecodeError:
+            print(f"warning: {p}: not valid JSON; device column left empty")
+    if not found:
+        return None
+    devices = list(dict.fromkeys(tables.device_name({}, t) for t in found))
+    if len(devices) == 1:
+        return found[0]
+    return {"environment": {"device": "mixed: " + " / ".join(d or "?" for d in devices)}}
+
+
 def collect_runs(records: Sequence[RunRecord], task: str, datasets: Sequence[str], strict: bool = True) -> list[Run]:
     """The ``task`` table's runs: every dataset × method seen for the task; absent ones raise
     (strict) or are marked missing."""
@@ -250,13 +273,8 @@ def collect_runs(records: Sequence[RunRecord], task: str, datasets: Sequence[str
                 missing.append(str(where))
                 runs.append(Run(task, ds, method, str(where), None))
                 continue
-            timing = None
-            if (r.path / "timing.json").is_file():
-                try:
-                    timing = json.loads((r.path / "timing.json").read_text())
-                except json.JSONDecodeError:
-                    print(f"warning: {r.path / 'timing.json'}: not valid JSON; device column left empty")
-            runs.append(Run(task, ds, method, str(r.path), load_metrics(r.path / "metrics.json", task), timing))
+            metrics = load_metrics(r.path / "metrics.json", task)
+            runs.append(Run(task, ds, method, str(r.path), metrics, run_timing(r.path, metrics)))
     if missing and strict:
         raise UserError(f"{len(missing)} {task} run(s) missing: no metrics.json in {', '.join(missing)} "
                         "(train them, run `dvc repro`, or pass --allow-missing for a partial report)")
@@ -316,6 +334,31 @@ def spherical_item(dataset: str, data_root: Path, size: str) -> dict:
     faces = faces[(faces >= 0).all(axis=1)]
     name = _part_name(sphere_path.parent / "quality.json", int(pid))
     return {"dataset": dataset, "part_name": name, "V": V[verts], "F": faces, "sphere": sphere[verts]}
+
+
+def check_data_matches_runs(data_root: Path, dataset: str, size: str, runs: Sequence["Run"]) -> None:
+    """``--data``'s sphere map of ``dataset`` must be the one the runs were scored on: the same number
+    of vertices and of parts (``l2_mm_by_part``) — else one UserError naming both (e.g. the paper
+    variant's 6-part body under the reference variant's 10-part runs: use ``--data data/reference``)."""
+    path = Path(data_root) / "sphere" / f"{dataset}-{size}" / "sphere.npz"
+    if not path.is_file():
+        return
+    with np.load(path) as z:
+        part = np.asarray(z["part"])
+    n_parts, n_vertices = len(np.unique(part)), len(part)
+    for r in runs:
+        m = r.metrics or {}
+        if r.dataset != dataset or not m:
+            continue
+        by_part, nv = m.get("l2_mm_by_part"), m.get("n_vertices")
+        got_parts = len(by_part) if isinstance(by_part, dict) and by_part else None
+        if (got_parts is not None and got_parts != n_parts) or (nv is not None and int(nv) != n_vertices):
+            variant = m.get("variant")
+            hint = (f"; runs of variant={variant} read their data from data/{variant}" if variant and variant != "paper"
+                    else "")
+            raise UserError(f"--data {data_root}: {path} has {n_parts} parts and {n_vertices} vertices, but "
+                            f"{r.run_dir} was scored on {got_parts} parts and {int(nv) if nv is not None else None} vertices: not the data of "
+                            f"these runs{hint}")
 
 
 def drawn_points(data_root: Path | None, dataset: str, size: str, scaled: Mapping[str, Any]) -> dict[str, int]:
@@ -445,11 +488,21 @@ def report_dvc_sweep(name: str, out_root: Path, repo: Path = Path(".")) -> list[
 SPHERE_MAP_RUNS = Path("runs") / "sphere_map"   # under the results root: <map>/<task>/<dataset>/<method>/metrics.json
 
 
-def sphere_map_comparison(out_root: Path):
-    """Per-part rows of the committed sphere-map comparison runs (results/runs/sphere_map/, issue 9:
-    the same runs with sphere_map=auto and =balanced; commands in results/README.md)."""
-    root = Path(out_root) / SPHERE_MAP_RUNS
+def sphere_map_root(runs_root: Path, out_root: Path) -> Path | None:
+    """Where the sphere-map comparison runs are: ``<runs>/sphere_map`` (``--runs results/runs``, a
+    report regenerated elsewhere from git) or ``<out>/runs/sphere_map`` (the report in place); None."""
+    for root in (Path(runs_root) / SPHERE_MAP_RUNS.name, Path(out_root) / SPHERE_MAP_RUNS):
+        if root.is_dir():
+            return root
+    return None
+
+
+def sphere_map_comparison(root: Path | None):
+    """Per-part rows of the committed sphere-map comparison runs under ``root`` (results/runs/sphere_map/,
+    issue 9: the same runs with sphere_map=auto and =balanced; commands in results/README.md)."""
     runs = []
+    if root is None:
+        return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")
     for path in sorted(root.glob("*/*/*/*/metrics.json")):
         _, task, ds, method = path.parent.relative_to(root).parts
         runs.append(Run(task, ds, method, str(path.parent), load_metrics(path, task)))
@@ -514,6 +567,7 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
                   compare) -> list[Path]:
     """``report``'s work: reads the committed comparison runs under ``out_root``, writes under ``stage``."""
     records = select_runs(discover_runs(runs_root), runs_root, profile)
+    smap = sphere_map_root(runs_root, out_root)
     datasets = _ordered({r.dataset for r in records}, DATASET_ORDER)
     sizes = {ds: sorted({r.size for r in records if r.dataset == ds}) for ds in datasets}
     tab, fig = stage / "tables", stage / "plots"
@@ -547,6 +601,9 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
     sr_df["published"] = [pub.get(d, "") for d in sr_df["run_dir"]]
     # scaled counts (metrics.json `points`) and what the sampler draws for them (per-part rounding)
     scaled = {(r.dataset, r.method): (r.metrics or {}).get("points") or {} for r in sr}
+    if data_root is not None:
+        for ds in datasets:
+            check_data_matches_runs(data_root, ds, size or sizes[ds][0], [*recon, *sr])
     drawn = {ds: drawn_points(data_root, ds, size or sizes[ds][0],
                               next((v for (d, _), v in scaled.items() if d == ds and v), {})) for ds in datasets}
     sr_df["points_scaled"] = [scaled.get((d, m), {}).get(str(p)) for d, m, p in zip(sr_df["dataset"], sr_df["method"], sr_df["points"])]
@@ -562,7 +619,7 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
                                          "Super-resolution: SIS (local) vs barycentric interpolation (BCI)")
     written += plots_compare.plot_paired(comp, "sis_local", ["sis_wo_fusion", *OPTIONAL_SR_METHODS], fig / "ablation",
                                          "Ablation: SIS with vs without feature fusion")
-    written += tables.write_per_part(pd.concat([tables.per_part_frame([*recon, *sr]), sphere_map_comparison(out_root)],
+    written += tables.write_per_part(pd.concat([tables.per_part_frame([*recon, *sr]), sphere_map_comparison(smap)],
                                                ignore_index=True), tab)
 
     if counts:
@@ -615,7 +672,7 @@ def _write_report(runs_root: Path, out_root: Path, stage: Path, *, data_root, si
             written += tables.write_quality(tables.quality_frame(quality), tab, ", ".join(labels), sources)
     if sweeps_root is not None:
         written += report_sweeps(sweeps_root, stage)
-    written.append(write_readme(stage, readme_text(out_root, labels, sphere_map_sentence(out_root))))
+    written.append(write_readme(stage, readme_text(out_root, labels, sphere_map_sentence(smap), smap is not None)))
     return written
 
 
@@ -646,18 +703,20 @@ DFAUST); the paper's numbers (columns `paper_*`) are on the real datasets and it
 | `plots/spherical.{png,pdf}` | the largest part of each template coloured by θ̂ and φ̂ (paper Eq. 2), on the mesh and on its sphere | `report` stage, from `data/sphere/…/sphere.npz` + the template |
 | `tables/sweep_<name>.csv`, `plots/sweep_<name>.{png,pdf}` | one row per job of a Hydra sweep, or per experiment × run of a queued DVC sweep (swept keys + metrics); plot: L2 vs the first swept key | `python -m benchmarks.report --no-runs --sweeps <sweep root>` or `--dvc-sweep <name>` (not a DVC stage) |
 {optional_rows}| `runs/<task>/<dataset>/<method>/metrics.json` | each pipeline run's metrics (copied from `runs/`, kept in git for `dvc metrics show` / `dvc exp show`; the tables' `published`, `a_published`, `b_published` columns name these copies, `run_dir`, `a_run`, `b_run` the folders the report read), beside it `timing.json` (one seed) or `seed<k>/metrics.json`, `seed<k>/timing.json` (several), and a super-resolution run's `qualitative.npz`: with `curves/`, what `python -m benchmarks.report --runs <this folder>/runs --data data` regenerates every table and plot from | the `train_*` stages |
+| `runs/<dataset>-<size>/params/params.json` | each method's decoder / total parameter counts, widths and budget target on that template (the params table's source) | the `count_params` stages |
 
 {sphere_map}{folder}
 
-CSV files hold plain numbers at full precision (empty cell = missing, see the `status` column);
+CSV files hold plain numbers at 10 significant digits (empty cell = missing, see the `status` column);
 Markdown and LaTeX (booktabs; `\\usepackage{booktabs,amssymb}`) are the rounded, human views.
 """
 
 
-def sphere_map_sentence(out_root: Path) -> str:
-    """The README's paragraph on the sphere-map comparison runs, from their metrics.json (empty when
-    there are none)."""
-    root = Path(out_root) / SPHERE_MAP_RUNS
+def sphere_map_sentence(root: Path | None) -> str:
+    """The README's paragraph on the sphere-map comparison runs under ``root``, from their
+    metrics.json (empty when there are none)."""
+    if root is None:
+        return ""
     runs = {(p.parent.relative_to(root).parts[0], p.parent.relative_to(root).parts[1]): read_json(p)
             for p in sorted(root.glob("*/*/synth_body/*/metrics.json"))}
     need = [(m, t) for m in ("auto", "balanced") for t in (RECONSTRUCTION, SUPER_RESOLUTION)]
@@ -690,7 +749,7 @@ OPTIONAL_README_ROWS = {"dataset_previews": """| `plots/dataset_<name>.png` | pr
 """}
 
 
-def readme_text(out_root: Path, profiles: Sequence[str], sphere_map: str = "") -> str:
+def readme_text(out_root: Path, profiles: Sequence[str], sphere_map: str = "", sphere_map_runs: bool = False) -> str:
     """The README of ``out_root``: the file table (the preview and sphere-map rows only where those files
     are there), ``sphere_map`` before its last paragraph, and which profile (and variant) the folder holds."""
     out_root = Path(out_root)
@@ -698,7 +757,7 @@ def readme_text(out_root: Path, profiles: Sequence[str], sphere_map: str = "") -
     if any((out_root / "plots").glob("dataset_*.png")):
         rows += OPTIONAL_README_ROWS["dataset_previews"]
     per_part = ""
-    if (out_root / SPHERE_MAP_RUNS).is_dir():
+    if sphere_map_runs:
         rows += OPTIONAL_README_ROWS["sphere_map"]
         per_part = "; also the rows of the sphere-map comparison (`runs/sphere_map/` below)"
     label = ", ".join(profiles) or "unknown"

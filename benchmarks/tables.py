@@ -244,7 +244,7 @@ def _flatten(d: Mapping[str, Any], prefix: str = "", skip: Sequence[str] = ()) -
 # writers
 # --------------------------------------------------------------------------------------------
 def write_csv(df: pd.DataFrame, path: Path) -> Path:
-    """CSV with full-precision plain numbers; NaN → empty cell."""
+    """CSV with plain numbers at 10 significant digits; NaN → empty cell."""
     with atomic_path(path) as tmp:
         df.to_csv(tmp, index=False, float_format="%.10g", lineterminator="\n")
     return Path(path)
@@ -293,7 +293,7 @@ def _count_phrase(values, noun: str) -> str:
 
 def not_converged_sentence(df: pd.DataFrame) -> str:
     """'**Still improving at their last epoch (†, not converged):** …' for the runs with converged false."""
-    if "converged" not in df:
+    if df.empty or not {"converged", "dataset", "method"} <= set(df.columns):
         return ""
     runs = df[df["converged"].map(lambda v: v is False or v is np.False_)][["dataset", "method"]].drop_duplicates()
     if runs.empty:
@@ -575,6 +575,7 @@ def write_per_part(df: pd.DataFrame, out_dir: Path) -> list[Path]:
                          *(fmt_number(vals.get(p)) for p in parts)])
         title = ds if source == "pipeline" else f"{ds}: {source}"
         md += [f"## {title}\n", markdown_table(header, rows, "lll" + "r" * len(parts)), ""]
+    df = df.assign(l2_mm=pd.to_numeric(df["l2_mm"], errors="coerce")) if "l2_mm" in df else df   # object after an empty concat
     return [write_csv(df, out_dir / "per_part.csv"), _write_text(out_dir / "per_part.md", "\n".join(md))]
 
 
@@ -662,9 +663,15 @@ def _flat_config(d: Mapping[str, Any], prefix: str = "") -> dict:
 
 
 def sweep_job_dirs(sweep_dir: Path) -> list[Path]:
-    """Job folders of a sweep: sub-folders holding metrics.json or .hydra/ (numeric names first)."""
-    jobs = [p for p in Path(sweep_dir).iterdir()
-            if p.is_dir() and ((p / "metrics.json").is_file() or (p / ".hydra").is_dir())]
+    """Job folders of a sweep: sub-folders holding metrics.json or .hydra/ (numeric names first).
+    A folder that is itself a job (it has ``.hydra/``) is not a sweep: its ``dvclive/`` (which holds
+    a metrics.json too) and ``checkpoints/`` are not jobs; hidden folders never are."""
+    sweep_dir = Path(sweep_dir)
+    if (sweep_dir / ".hydra").is_dir():
+        return []
+    jobs = [p for p in sweep_dir.iterdir()
+            if p.is_dir() and not p.name.startswith(".") and p.name not in ("dvclive", "checkpoints")
+            and ((p / "metrics.json").is_file() or (p / ".hydra").is_dir())]
     return sorted(jobs, key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name))
 
 

@@ -113,6 +113,22 @@ def make_loss(cfg: DictConfig, data: RunData, device: torch.device):
     )
 
 
+def _holds_only_logs(out: Path) -> bool:
+    """Nothing in ``out`` but its ``train.log`` (Hydra's job log is written before the task runs)."""
+    return not out.exists() or (out.is_dir() and all(p.is_file() and p.name == "train.log" for p in out.iterdir()))
+
+
+def _remove_run_dir(out: Path) -> None:
+    """Remove a run folder this call made (config + logs only), closing our log handlers into it."""
+    import shutil
+
+    for h in list(log.handlers):
+        if isinstance(h, logging.FileHandler) and Path(h.baseFilename).parent == out.resolve():
+            log.removeHandler(h)
+            h.close()
+    shutil.rmtree(out, ignore_errors=True)
+
+
 def _check_run_dir(out: Path, cfg: DictConfig) -> None:
     """Refuse a folder that holds another config's run (run.json or a checkpoint)."""
     run_json = out / "run.json"
@@ -157,11 +173,17 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
         return train_seeds(cfg, data, build_method)
     out = out_dir(cfg)
     check_precision(cfg.train.get("precision", "fp32"))   # before anything is written
-    ensure_writable_dir(out)
-    attach_log_file(out / "train.log")
-    _check_run_dir(out, cfg)
-    save_hydra_files(cfg, out)
-    device, data, model, ctx = setup_run(cfg, out, data, build_method)
+    fresh = _holds_only_logs(out)
+    try:
+        ensure_writable_dir(out)
+        attach_log_file(out / "train.log")
+        _check_run_dir(out, cfg)
+        save_hydra_files(cfg, out)
+        device, data, model, ctx = setup_run(cfg, out, data, build_method)
+    except UserError:
+        if fresh:      # refused before anything was trained: leave no run-like folder behind
+            _remove_run_dir(out)
+        raise
     if not is_trainable(model):
         if not evaluate:
             return {"trained_epochs": 0}

@@ -426,6 +426,8 @@ def test_cli_user_error_is_one_line_exit_2(tmp_path):
     last = r.stderr.strip().splitlines()[-1]
     assert re.fullmatch(r"error: .*nowhere/prepared/synth_face-tiny: prepared dataset not found .*", last), last
     assert not (tmp_path / "run" / "metrics.json").exists() and not (tmp_path / "run" / "checkpoints").exists()
+    # refused before training: no run-like folder (.hydra/ + train.log) is left for later tools to mistake
+    assert not (tmp_path / "run").exists()
 
 
 def test_cli_refused_run_folder_keeps_its_hydra_files(tmp_path):

@@ -145,6 +145,23 @@ def test_runs_with_different_test_subsets_are_refused():
         K.compare_pair(a, rec("bci", [sr_metrics({"1000": v}, n_test=6)], path="runs/B"), "l2_mm", "1000", CFG)
 
 
+def test_runs_with_different_seeds_give_an_unpaired_row_not_an_abort():
+    rng = np.random.default_rng(5)
+    v2, v3, w = errors(rng), errors(rng), errors(rng)
+    a = rec("sis_local", [sr_metrics({p: v2 for p in K.SR_POINTS}), sr_metrics({p: v3 for p in K.SR_POINTS}, seed=3)])
+    b = rec("bci", [sr_metrics({p: w for p in K.SR_POINTS})])
+    df = K.comparisons_frame([a, b], CFG)
+    assert len(df) == len(K.SR_POINTS) and set(df["verdict"]) == {"n/a: seeds differ ([2, 3] vs [2])"}
+    r = df.iloc[0]
+    assert r["a_mean"] == pytest.approx((v2.mean() + v3.mean()) / 2) and r["b_mean"] == pytest.approx(w.mean())
+    assert math.isnan(r["ci_low"]) and math.isnan(r["ci_high"])
+    cl = C.claims_frame(df, CFG).set_index("claim")
+    assert cl.loc["C6", "statistics"].startswith(f"inconclusive: {len(K.SR_POINTS)} of {len(K.SR_POINTS)} "
+                                                 "comparisons not paired (seeds differ")
+    with pytest.raises(UserError, match="seeds"):          # compare_pair itself still refuses the pair
+        K.compare_pair(a, b, "l2_mm", K.SR_POINTS[0], CFG)
+
+
 def test_missing_per_mesh_errors_name_both_runs():
     a = rec("sis_local", [sr_metrics({"1000": np.ones(5)})], path="runs/A")
     b = rec("bci", [sr_metrics({"500": np.ones(5)}, n_test=5)], path="runs/B")

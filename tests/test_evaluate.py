@@ -24,10 +24,15 @@ def data():
 def test_evaluate_rescores_the_best_checkpoint(tmp_path, data):
     cfg = compose_cfg(BASE, out_dir=tmp_path)
     m = train(cfg, data=data, build_method=tiny_method)
+    timing = json.loads((tmp_path / "timing.json").read_text())
     e = evaluate(cfg, data=data, build_method=tiny_method)
-    drop = ("steps_trained", "best_epoch", "val_l2_mm")
-    assert {k: v for k, v in strip_s(e).items()} == {k: v for k, v in strip_s(m).items() if k not in drop}
+    # the same metrics as training wrote, training's own keys (epochs, steps, best epoch) kept
+    assert strip_s(e) == strip_s(m) and e["train_s"] == m["train_s"] and "eval_s" in e
     assert json.loads((tmp_path / "metrics.json").read_text())["l2_mm_mean"] == e["l2_mm_mean"]
+    t = json.loads((tmp_path / "timing.json").read_text())
+    assert t["environment"]["device"] == timing["environment"]["device"] and t["epochs_s"] == timing["epochs_s"]
+    with pytest.raises(UserError, match="evaluate one seed at a time"):
+        evaluate(compose_cfg(BASE + ["seeds=[2,3]"], out_dir=tmp_path), data=data, build_method=tiny_method)
     last = evaluate(compose_cfg(BASE + ["eval.checkpoint=last"], out_dir=tmp_path), data=data, build_method=tiny_method)
     assert last["checkpoint"] == "last"
 

@@ -10,6 +10,7 @@ import pytest
 
 from benchmarks import layout
 from benchmarks import report as rep
+from benchmarks import tables
 from data_pipelines.errors import UserError
 from data_pipelines.mesh_io import save_json, write_ply
 
@@ -254,6 +255,42 @@ def test_allow_missing_marks_rows(tmp_path, no_figures):
     assert "missing" in (tmp_path / "results/tables/table1.md").read_text()
     sr = pd.read_csv(tmp_path / "results/tables/super_resolution.csv")
     assert (sr[(sr.dataset == "synth_face") & (sr.method == "bci")].status == "missing").all()
+
+
+def test_a_report_of_one_task_only(tmp_path, no_figures):
+    """Only reconstruction runs (or only super-resolution ones): the other task's tables are empty,
+    no traceback (a root of one's own runs)."""
+    sr_only = {("super_resolution", ds, m) for ds in MATRIX["datasets"] for m in MATRIX["super_resolution_methods"]}
+    make_fake_runs(tmp_path / "runs", skip=sr_only)
+    rep.report(tmp_path / "runs", tmp_path / "results", strict=False)
+    assert len(pd.read_csv(tmp_path / "results/tables/table1.csv")) > 0
+    rec_only = {("reconstruction", ds, m) for ds in MATRIX["datasets"] for m in MATRIX["reconstruction_methods"]}
+    make_fake_runs(tmp_path / "runs2", skip=rec_only)
+    rep.report(tmp_path / "runs2", tmp_path / "results2", strict=False)
+    assert len(pd.read_csv(tmp_path / "results2/tables/super_resolution.csv")) > 0
+
+
+def test_data_of_other_parts_than_the_runs_is_an_error(tmp_path, no_figures):
+    """--data whose sphere map has another part count than the runs were scored on (the paper
+    variant's 6-part body under 10-part reference runs) is refused, naming both."""
+    make_fake_runs(tmp_path / "runs", tmp_path / "data")
+    m_path = next(p for p in sorted((tmp_path / "runs").rglob("metrics.json"))
+                  if "super_resolution" in p.parts and "synth_body" in str(p) and "sis_local" in p.parts)
+    m = json.loads(m_path.read_text())
+    m.update(l2_mm_by_part={f"p{i}": 1.0 for i in range(10)}, variant="reference")
+    save_json(m_path, m)
+    with pytest.raises(UserError, match=r"has 2 parts .* scored on 10 parts.*data/reference"):
+        rep.report(tmp_path / "runs", tmp_path / "results", data_root=tmp_path / "data", size="small")
+
+
+def test_device_column_of_a_multi_seed_run_comes_from_its_seeds(tmp_path):
+    seeds = tmp_path / "sis"
+    for s in (2, 3):
+        save_json(seeds / f"seed{s}" / "timing.json", {"environment": {"device": "cpu", "threads": 2}})
+    t = rep.run_timing(seeds, {"seeds": [2, 3]})
+    assert tables.device_name({}, t) == "cpu (2 threads)"
+    save_json(seeds / "seed3" / "timing.json", {"environment": {"device": "cuda", "cuda_device": "H100"}})
+    assert tables.device_name({}, rep.run_timing(seeds, {"seeds": [2, 3]})) == "mixed: cpu (2 threads) / H100"
 
 
 def test_params_table(full_report):

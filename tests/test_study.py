@@ -115,6 +115,12 @@ def test_face_refuses_ten_parts_naming_the_key(tmp_path):
 
     with pytest.raises(UserError, match=r"dataset\.parts"):
         prepare(compose_cfg(["dataset=synth_face", "profile=test", "dataset.parts=10", f"paths.data={tmp_path}"]))
+    # data prepared without the key, then a run with it: the key's error, not "prepared with other settings"
+    from benchmarks.rundata import check_prepared_matches
+
+    cfg = compose_cfg(["dataset=synth_face", "profile=test", "dataset.parts=10"])
+    with pytest.raises(UserError, match=r"^dataset\.parts: synth_face parts are its 3 components"):
+        check_prepared_matches({"dataset": {"name": "synth_face", "parts": None}}, cfg, tmp_path)
     write_coma_tree(tmp_path / "coma", frames=2)
     with pytest.raises(UserError, match=r"dataset\.parts=10: this dataset's template has no part labels"):
         prepare(compose_cfg(["dataset=coma", f"dataset.root={tmp_path / 'coma'}", "profile=test",

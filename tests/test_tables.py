@@ -161,6 +161,9 @@ def _fake_sweep(root: Path, with_overrides: bool = True) -> Path:
         else:
             (job / ".hydra/config.yaml").write_text(yaml.safe_dump(
                 {"seed": 2, "train": {"lr": lr, "epochs": 8}, "method": {"latent": latent, "name": "sis"}}))
+        (job / "dvclive").mkdir()           # each trained job logs its curves: not a sweep of its own
+        (job / "dvclive" / "metrics.json").write_text(json.dumps({"val_l2_mm": 1.0}))
+        (job / "checkpoints").mkdir()
         if i != 3:  # job 3 still running
             (job / "metrics.json").write_text(json.dumps({"l2_mm_mean": lr * 1000 + 1 / latent, "l2_mm_per_mesh": [1, 2],
                                                           "test_set_inference_s": 0.1, "profile": "quick"}))

@@ -137,6 +137,20 @@ def check_args(name: str, size: str, seed) -> None:
         raise UserError(f"dataset.seed: must be a non-negative integer, got {seed!r}")
 
 
+def check_parts(name: str, parts: int | None) -> int | None:
+    """``dataset.parts`` for dataset ``name``: the face's parts are its 3 components (None or 3), the
+    body has 6 (default) or 10; anything else is one UserError naming the key."""
+    if name == "synth_face":
+        if parts not in (None, 3):
+            raise UserError(f"dataset.parts: synth_face parts are its 3 components; got {parts!r} (use null)")
+        return parts
+    if parts is None:
+        return 6
+    if parts not in (6, 10):
+        raise UserError(f"dataset.parts: synth_body supports 6 or 10 parts, got {parts!r}")
+    return parts
+
+
 def generate(name: str, size: str, seed: int, parts: int | None = None) -> SyntheticDataset:
     """Build the procedural dataset ``name`` (synth_face | synth_body) at ``size`` from ``seed``.
 
@@ -144,16 +158,11 @@ def generate(name: str, size: str, seed: int, parts: int | None = None) -> Synth
     face, parts are the connected components and ``parts`` must be None (or 3).
     """
     check_args(name, size, seed)
+    parts = check_parts(name, parts)
     if name == "synth_face":
-        if parts not in (None, 3):
-            raise UserError(f"dataset.parts: synth_face parts are its 3 components; got {parts!r} (use null)")
         from data_pipelines.synthetic.face import make_face
 
         return make_face(size, int(seed))
-    if parts is None:
-        parts = 6
-    if parts not in (6, 10):
-        raise UserError(f"dataset.parts: synth_body supports 6 or 10 parts, got {parts!r}")
     from data_pipelines.synthetic.body import make_body
 
     return make_body(size, int(seed), int(parts))
