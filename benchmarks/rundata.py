@@ -97,9 +97,6 @@ def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) 
     seed, part count, split, …: same folder name, different data)."""
     from omegaconf import OmegaConf
 
-    built = manifest.get("dataset")
-    if not isinstance(built, dict):
-        return
     want = OmegaConf.to_container(cfg.dataset, resolve=True, throw_on_missing=False)
     if want.get("source") == "synthetic":
         # a key the generator refuses is that key's error, not a stale-data one (whose rebuild would fail too)
@@ -107,6 +104,9 @@ def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) 
 
         synthetic.check_args(str(want.get("name")), str(want.get("size")), want.get("seed"))
         synthetic.check_parts(str(want.get("name")), want.get("parts"))
+    built = manifest.get("dataset")
+    if not isinstance(built, dict):
+        return
     diff = [f"dataset.{k}: {built[k]!r} (prepared) vs {want[k]!r} (now)" for k in sorted(want)
             if k in built and k not in _ORIGIN_KEYS and built[k] != want[k]]
     if diff:

@@ -265,6 +265,31 @@ def case_report_mixed_profiles(tmp):
     return (lambda: report.main(["--runs", str(tmp / "runs"), "--out", str(out)])), [out]
 
 
+def case_evaluate_several_seeds(tmp):
+    from benchmarks.evaluate import evaluate
+
+    run, data = _copy_trained(tmp)
+    cfg = compose_cfg(["profile=test", f"paths.data={data}", "train.epochs=1", "seeds=[2,3]"], out_dir=run)
+    return (lambda: evaluate(cfg)), _run_outputs(run)
+
+
+def case_report_data_of_other_parts(tmp):
+    import json
+
+    from benchmarks import report
+    from test_report import make_fake_runs
+
+    make_fake_runs(tmp / "runs", tmp / "data")
+    m_path = next(p for p in sorted((tmp / "runs").rglob("metrics.json"))
+                  if "super_resolution" in p.parts and "synth_body-small" in p.parts and "sis_local" in p.parts)
+    m = json.loads(m_path.read_text())
+    m.update(l2_mm_by_part={f"part{i}": 1.0 for i in range(10)}, variant="reference")
+    m_path.write_text(json.dumps(m))
+    out = tmp / "results"
+    return (lambda: report.main(["--runs", str(tmp / "runs"), "--out", str(out), "--data", str(tmp / "data"),
+                                 "--size", "small"])), [out]
+
+
 def case_report_two_runs_one_row(tmp):
     import json
 
@@ -363,6 +388,15 @@ CASES: dict[str, Case] = {
         r"best\.pt: checkpoint was written by a different config \(train\.lr: 0\.001 \(checkpoint\) vs 0\.01 \(now\)\)"),
     "interrupted_run": Case("evaluate", "run killed before its first checkpoint",
         case_interrupted_before_checkpoint, r"best\.pt: no checkpoint to evaluate; train first"),
+    "evaluate_several_seeds": Case("evaluate", "seeds=[2,3] (evaluate re-scores one run folder)",
+        case_evaluate_several_seeds, r"seeds=\[2, 3\]: evaluate one seed at a time \(seed=<k>, one of them\)"),
+    "face_with_ten_parts": Case("train", "dataset.parts=10 on synth_face (data prepared without the key)",
+        lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "dataset.parts=10")),
+        r"dataset\.parts: synth_face parts are its 3 components; got 10 \(use null\)"),
+    "report_data_of_other_parts": Case("report", "--data of the 6-part body for runs scored on 10 parts (the reference variant)",
+        case_report_data_of_other_parts, r"--data .*data: .*synth_body-small/sphere\.npz has 2 parts and \d+ vertices, but "
+                                         r".*sis_local.* was scored on 10 parts .*runs of variant=reference read their data "
+                                         r"from data/reference"),
     "report_mixed_profiles": Case("report", "--runs holding quick- and test-profile runs",
         case_report_mixed_profiles, r"runs: holds runs of 2 profiles \(quick: 14 run\(s\), e\.g\. .*; test: 14 run\(s\).*\); "
                                     r"a report covers one: pass --profile <name> or --runs .*runs/<profile>"),
