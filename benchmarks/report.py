@@ -745,7 +745,7 @@ def sphere_map_sentence(root: Path | None) -> str:
 
 
 OPTIONAL_README_ROWS = {"dataset_previews": """| `plots/dataset_<name>.png` | previews of the procedural templates (coloured by part) and a few frames; `dataset_synth_face.png` is generator 5 (lips rolled inward into the mouth, flared saddle neck, like COMA's template) | `python -m data_pipelines.synthetic.preview --out results/plots` (not a DVC stage) |
-""", "sphere_map": """| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | `sh benchmarks/studies/sphere_map.sh`, then `dvc repro -f report` (not a DVC stage) |
+""", "sphere_map": """| `runs/sphere_map/<map>/<task>/synth_body/<method>/metrics.json` | SIS and SIS (local) on synth_body (quick profile) with the conformal (`auto`) and the area-balanced (`balanced`) sphere map, the same runs otherwise (issue 9) | `sh benchmarks/studies/sphere_map.sh`, then `dvc repro -f -s report` (the report stage alone; not a DVC stage) |
 """}
 
 

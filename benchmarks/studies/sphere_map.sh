@@ -3,7 +3,8 @@
 # the area-balanced one (balanced), everything else equal. Data and runs go under runs/sphere_map/
 # (ignored); each run's metrics.json is copied to results/runs/sphere_map/<map>/<task>/synth_body/<method>/,
 # which the report reads for the "sphere-map comparison" rows of tables/per_part.*.
-# Usage (repository root): sh benchmarks/studies/sphere_map.sh   (then `dvc repro -f report`)
+# Usage (repository root): sh benchmarks/studies/sphere_map.sh   (then `dvc repro -f -s report`: the report
+# stage alone; without -s, -f reruns every stage upstream of it too)
 set -e
 PY=${PYTHON:-$(sh benchmarks/stages/python -c 'import sys; print(sys.executable)')}
 D=runs/sphere_map/data
