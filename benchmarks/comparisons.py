@@ -290,13 +290,18 @@ def compare_pair(a: PairedRun, b: PairedRun, metric: str, points: str | None,
         n_subsets = int(a.per_seed[0]["sr_inputs"]["repeats"]) if points is not None else ""
     else:
         raise ValueError(f"unknown metric {metric!r}")
-    ref = (a_mean + b_mean) / 2.0
+    return _row(a, b, metric, points, n_meshes=n_meshes, n_seeds=n_seeds, n_subsets=n_subsets, a_mean=a_mean,
+                b_mean=b_mean, mean_diff=mean, ci_low=lo, ci_high=hi,
+                seed_ci95=seed_t_halfwidth(seed_diffs, cfg.level), verdict=verdict(lo, hi))
+
+
+def _row(a: PairedRun, b: PairedRun, metric: str, points: str | None, **stats: Any) -> dict[str, Any]:
+    """A comparisons row: the pair's labels, counts and runs around ``stats`` (means, difference,
+    intervals, verdict, n_*); ``rel_diff`` = mean_diff over the two means' average."""
+    ref = (stats["a_mean"] + stats["b_mean"]) / 2.0
     return {
         "dataset": a.dataset, "task": a.task, "metric": metric, "points": int(points) if points else "",
-        "a": a.method, "b": b.method, "n_meshes": n_meshes, "n_seeds": n_seeds, "n_subsets": n_subsets,
-        "a_mean": a_mean, "b_mean": b_mean, "mean_diff": mean, "ci_low": lo, "ci_high": hi,
-        "seed_ci95": seed_t_halfwidth(seed_diffs, cfg.level),
-        "rel_diff": mean / ref if ref else math.nan, "verdict": verdict(lo, hi),
+        "a": a.method, "b": b.method, **stats, "rel_diff": stats["mean_diff"] / ref if ref else math.nan,
         "a_decoder_params": a.metrics.get("decoder_params"), "b_decoder_params": b.metrics.get("decoder_params"),
         "a_converged": a.metrics.get("converged"), "b_converged": b.metrics.get("converged"),
         "profile": a.profile, "size": a.size, "a_run": a.path, "b_run": b.path,
@@ -332,17 +337,9 @@ def unpaired_row(a: PairedRun, b: PairedRun, metric: str, points: str | None, wh
             return float(np.mean([m.get("test_set_inference_s", math.nan) for m in r.per_seed]))
         return float(per_mesh(r, metric, points, other).mean())
     a_mean, b_mean = mean(a, b), mean(b, a)
-    ref = (a_mean + b_mean) / 2.0
-    return {
-        "dataset": a.dataset, "task": a.task, "metric": metric, "points": int(points) if points else "",
-        "a": a.method, "b": b.method, "n_meshes": a.per_seed[0].get("n_test"),
-        "n_seeds": min(max(1, len(a.seeds)), max(1, len(b.seeds))), "n_subsets": "",
-        "a_mean": a_mean, "b_mean": b_mean, "mean_diff": a_mean - b_mean, "ci_low": math.nan, "ci_high": math.nan,
-        "seed_ci95": math.nan, "rel_diff": (a_mean - b_mean) / ref if ref else math.nan, "verdict": why,
-        "a_decoder_params": a.metrics.get("decoder_params"), "b_decoder_params": b.metrics.get("decoder_params"),
-        "a_converged": a.metrics.get("converged"), "b_converged": b.metrics.get("converged"),
-        "profile": a.profile, "size": a.size, "a_run": a.path, "b_run": b.path,
-    }
+    return _row(a, b, metric, points, n_meshes=a.per_seed[0].get("n_test"),
+                n_seeds=min(max(1, len(a.seeds)), max(1, len(b.seeds))), n_subsets="", a_mean=a_mean, b_mean=b_mean,
+                mean_diff=a_mean - b_mean, ci_low=math.nan, ci_high=math.nan, seed_ci95=math.nan, verdict=why)
 
 
 # --------------------------------------------------------------------------------------------

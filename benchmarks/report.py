@@ -501,9 +501,7 @@ def sphere_map_comparison(root: Path | None):
     """Per-part rows of the committed sphere-map comparison runs under ``root`` (results/runs/sphere_map/,
     issue 9: the same runs with sphere_map=auto and =balanced; commands in results/README.md)."""
     runs = []
-    if root is None:
-        return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")
-    for path in sorted(root.glob("*/*/*/*/metrics.json")):
+    for path in sorted(root.glob("*/*/*/*/metrics.json")) if root is not None else []:
         _, task, ds, method = path.parent.relative_to(root).parts
         runs.append(Run(task, ds, method, str(path.parent), load_metrics(path, task)))
     return tables.per_part_frame(runs, source="sphere-map comparison (results/runs/sphere_map)")

@@ -30,7 +30,7 @@ from .blocks.encoder import DEFAULT_CHANNELS, MeshEncoder
 from .blocks.fourier import fourier_scale as _scale, sphere_code
 from .blocks.mlp import GroupedMLP
 from .blocks.parts import PartIndex
-from .budget import decoder_target, resolve_target, solve_sis
+from .budget import N_FOURIER, decoder_target, resolve_target, solve_sis
 
 
 def group_parts(depths: Sequence[int], widths: Sequence[int]) -> list[list[int]]:
@@ -52,7 +52,7 @@ def check_part_list(name: str, values, n_parts: int, method: str) -> list | None
 
 
 def resolve_sis_widths(context, family: str, method: str, depths, widths, width, width_ratios, budget,
-                       budget_scale, count, latent, encoder_channels=DEFAULT_CHANNELS, n_fourier: int = 40):
+                       budget_scale, count, latent, encoder_channels=DEFAULT_CHANNELS, n_fourier: int = N_FOURIER):
     """(depths, widths, decoder target) per part from config lists or the budget solver (its layout
     picks the deep parts by the data's part names, ``context.part_names``, where it has them)."""
     names = getattr(context, "part_names", None)
