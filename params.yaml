@@ -16,6 +16,8 @@ train:
   batch_size: 16
   lr: 0.001
   lr_decay: 0.98
+  lr_schedule: exponential
+  lr_min: 0.0
   weight_decay: 5.0e-05
   no_decay: per_vertex
   laplacian: uniform_l1

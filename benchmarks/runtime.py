@@ -37,6 +37,13 @@ VOLATILE_KEYS = (
     "paths",
 )
 
+# Keys added after runs were published, elided from the fingerprint while they hold the value that
+# reproduces the earlier behaviour, so checkpoints written before them still resume and evaluate.
+ELIDED_AT_DEFAULT = {
+    "train.lr_schedule": "exponential",
+    "train.lr_min": 0.0,
+}
+
 
 def select_device(name: str = "auto") -> torch.device:
     """``auto`` → CUDA when available, else CPU; otherwise the named device (error if unavailable)."""
@@ -89,6 +96,14 @@ def set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
+def _get(d: dict, dotted: str, missing: Any = None) -> Any:
+    for p in dotted.split("."):
+        if not isinstance(d, dict) or p not in d:
+            return missing
+        d = d[p]
+    return d
+
+
 def _drop(d: dict, dotted: str) -> None:
     parts = dotted.split(".")
     for p in parts[:-1]:
@@ -106,6 +121,9 @@ def config_for_fingerprint(cfg: DictConfig | dict) -> dict:
         d = json.loads(json.dumps(cfg, default=str))
     for key in VOLATILE_KEYS:
         _drop(d, key)
+    for key, default in ELIDED_AT_DEFAULT.items():
+        if _get(d, key, default) == default:
+            _drop(d, key)
     return d
 
 

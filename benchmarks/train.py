@@ -228,6 +228,39 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
     return metrics
 
 
+LR_SCHEDULES = ("exponential", "cosine")
+
+
+def make_scheduler(opt: torch.optim.Optimizer, tc: DictConfig) -> torch.optim.lr_scheduler.LRScheduler:
+    """The per-epoch learning-rate schedule of ``train.lr_schedule``.
+
+    ``exponential`` (SPEC §5, the paper's): lr · lr_decay^e in epoch e (0-based).
+    ``cosine`` (SGDR without restarts, Loshchilov & Hutter 2017): lr_min·lr + (lr − lr_min·lr) ·
+    (1 + cos(π e / E)) / 2 over the run's E = train.epochs; ``lr_decay`` is not used.
+    """
+    kind = str(tc.get("lr_schedule", "exponential"))
+    if kind == "exponential":
+        return torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
+    if kind == "cosine":
+        lr_min = float(tc.get("lr_min", 0.0))
+        if not 0.0 <= lr_min <= 1.0:
+            raise UserError(f"train.lr_min={lr_min}: must lie in [0, 1] (a fraction of train.lr)")
+        return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=int(tc.epochs), eta_min=lr_min * float(tc.lr))
+    raise UserError(f"train.lr_schedule={kind!r}: unknown; one of {', '.join(LR_SCHEDULES)}")
+
+
+def check_schedule_epochs(state: dict, tc: DictConfig, path: Path) -> None:
+    """A cosine schedule spans train.epochs: a run resumed with other epochs would jump mid-curve."""
+    if str(tc.get("lr_schedule", "exponential")) != "cosine":
+        return
+    was = state.get("schedule_epochs")
+    if was is not None and int(was) != int(tc.epochs):
+        raise UserError(
+            f"{path}: trained with train.lr_schedule=cosine over {was} epochs; train.epochs={int(tc.epochs)} "
+            "would change the schedule mid-run; keep train.epochs or use another hydra.run.dir"
+        )
+
+
 def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path) -> dict[str, Any]:
     tc = cfg.train
     ck_dir = out / "checkpoints"
@@ -235,7 +268,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     fp = fingerprint(cfg)
     opt = torch.optim.Adam(param_groups(model, float(tc.weight_decay), str(tc.get("no_decay", "per_vertex"))),
                            lr=float(tc.lr))
-    sched = torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
+    sched = make_scheduler(opt, tc)
     loss_fn = make_loss(cfg, data, device)
     chosen = resolve_precision(tc.get("precision", "fp32"), device)   # auto → bf16 only where native and faster
     precision = chosen["precision"]
@@ -251,7 +284,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     n_train_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
 
     state = {"epochs_done": 0, "steps_done": 0, "best_val": None, "best_epoch": None, "history": [],
-             "train_s": 0.0, "epoch_times": []}
+             "train_s": 0.0, "epoch_times": [], "schedule_epochs": epochs}
     if last_path.is_file():
         ck = load_checkpoint(last_path, map_location=device)
         check_fingerprint(ck, cfg, last_path)
@@ -260,6 +293,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
         sched.load_state_dict(ck["scheduler"])
         set_rng_state(ck["rng"])
         state.update(ck["state"])
+        check_schedule_epochs(state, tc, last_path)
         if state["epochs_done"] > epochs:
             raise UserError(
                 f"{last_path}: holds {state['epochs_done']} epochs, more than train.epochs={epochs}; "

@@ -38,6 +38,8 @@ train:
   batch_size: 64
   lr: 1.0e-3
   lr_decay: 0.98          # StepLR gamma, step 1 epoch
+  lr_schedule: exponential  # exponential (× lr_decay a epoch, SPEC §5) | cosine (to lr · lr_min over train.epochs; lr_decay unused)
+  lr_min: 0.0             # cosine only: the last rate as a fraction of lr
   weight_decay: ${variant_settings.weight_decay.${task.name}}   # coupled Adam decay (SPEC §5: 5e-5)
   no_decay: ${variant_settings.no_decay}   # per_vertex (SPEC §5) | reference (the code's `adjweight`): exempt parameters
   laplacian: ${variant_settings.laplacian.${task.name}}   # uniform_l1 | combinatorial_l2 | off (variant: per task)

@@ -85,6 +85,48 @@ def test_fewer_epochs_than_checkpoint_is_refused(tmp_path, data):
         run(tmp_path, data, ["train.epochs=2"])
 
 
+def test_cosine_schedule_logs_its_rates_and_resumes_exactly(tmp_path, data):
+    """train.lr_schedule=cosine: lr_min·lr + (lr − lr_min·lr)(1 + cos(π e / E)) / 2 per epoch e."""
+    import math
+
+    from benchmarks.curves import read_curve
+
+    cos = ["train.lr_schedule=cosine", "train.lr_min=0.1"]
+    full = run(tmp_path / "full", data, cos)
+    lr = [v for _, v in read_curve(tmp_path / "full", "lr")]
+    want = [1e-3 * (0.1 + 0.9 * (1 + math.cos(math.pi * e / 3)) / 2) for e in range(3)]
+    assert lr == pytest.approx(want, rel=1e-6)
+    assert full["l2_mm_mean"] != run(tmp_path / "exp", data)["l2_mm_mean"]
+    run(tmp_path / "part", data, cos + ["train.stop_after_epoch=1"])
+    assert strip_s(run(tmp_path / "part", data, cos)) == strip_s(full)
+    # the cosine spans train.epochs: resuming with more epochs would jump mid-curve
+    run(tmp_path / "short", data, cos + ["train.stop_after_epoch=1"])
+    with pytest.raises(UserError, match="lr_schedule=cosine over 3 epochs; train.epochs=4"):
+        run(tmp_path / "short", data, cos + ["train.epochs=4"])
+
+
+@pytest.mark.parametrize("override, match", [("train.lr_schedule=step", "train.lr_schedule='step': unknown"),
+                                             ("train.lr_min=1.5", "train.lr_min=1.5: must lie in")])
+def test_bad_schedule_keys_are_refused_by_name(tmp_path, data, override, match):
+    with pytest.raises(UserError, match=match):
+        run(tmp_path, data, ["train.lr_schedule=cosine", override])
+    assert not (tmp_path / "checkpoints" / "last.pt").exists()
+
+
+def test_schedule_keys_at_their_defaults_keep_earlier_fingerprints():
+    """Checkpoints written before train.lr_schedule existed still resume and evaluate."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.runtime import fingerprint
+
+    cfg = compose_cfg(BASE, out_dir="x")
+    older = OmegaConf.to_container(cfg, resolve=True)
+    for key in ("lr_schedule", "lr_min"):
+        del older["train"][key]
+    assert fingerprint(cfg) == fingerprint(older)
+    assert fingerprint(compose_cfg(BASE + ["train.lr_schedule=cosine"], out_dir="x")) != fingerprint(cfg)
+
+
 class NanMethod(TinyMethod):
     def forward(self, batch):
         return super().forward(batch) * float("nan")
