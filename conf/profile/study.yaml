@@ -53,6 +53,12 @@
 #   A higher rate (lr 1e-2, 32 epochs, same total decay, seed 2, 1 thread, two at a time; `… train.lr=1.0e-2`):
 #   SIS test 8.32 → 7.60 mm, LSA-small 5.62 → 8.90 (worse), still improving 7.1 / 10.2 % over the last 7
 #   epochs (3e-3: 3.2 / 7.0 %): further from the rule, not closer. 3e-3 stays.
+#   A cosine schedule (`… train.lr_schedule=cosine`: 3e-3 annealed to 0 over the 32 epochs; seed 2, 1 thread,
+#   two at a time): test L2 against the committed seed-2 runs SIS 8.12 → 7.23 mm, LSA-small 5.62 → 5.13,
+#   FeaStNet 11.39 → 9.82, TDeform 16.58 → 11.67 (same ranking), but improving 4.9 / 12.1 / 5.7 / 7.6 % over
+#   the last 7 epochs (exponential 3.5 / 7.0 / 4.3 / 6.5 %): the annealing falls inside the rule's window.
+#   Median epochs 12.3 / 16.9 / 32.7 / 42.0 s. Not adopted: no closer to the rule, and the committed study
+#   would need a full rerun (~3.5 h for both datasets).
 # Performance (issue 12): the malloc tunables (benchmarks/allocator.py) make full-size batch-64 steps
 #   1.15-2.6× faster, but at this profile's size (small, batch 16, budget 0.375) two alternating rounds of
 #   `python -m benchmarks.perf --size small --batch 16 --budget-scale 0.375` measured LSA-small +15 % and
