@@ -249,11 +249,9 @@ def make_scheduler(opt: torch.optim.Optimizer, tc: DictConfig) -> torch.optim.lr
     raise UserError(f"train.lr_schedule={kind!r}: unknown; one of {', '.join(LR_SCHEDULES)}")
 
 
-def check_schedule_epochs(state: dict, tc: DictConfig, path: Path) -> None:
-    """A cosine schedule spans train.epochs: a run resumed with other epochs would jump mid-curve."""
-    if str(tc.get("lr_schedule", "exponential")) != "cosine":
-        return
-    was = state.get("schedule_epochs")
+def check_schedule_epochs(scheduler_state: dict, tc: DictConfig, path: Path) -> None:
+    """A cosine schedule spans its T_max epochs: a run resumed with other epochs would jump mid-curve."""
+    was = scheduler_state.get("T_max")   # only CosineAnnealingLR holds one
     if was is not None and int(was) != int(tc.epochs):
         raise UserError(
             f"{path}: trained with train.lr_schedule=cosine over {was} epochs; train.epochs={int(tc.epochs)} "
@@ -284,16 +282,16 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     n_train_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
 
     state = {"epochs_done": 0, "steps_done": 0, "best_val": None, "best_epoch": None, "history": [],
-             "train_s": 0.0, "epoch_times": [], "schedule_epochs": epochs}
+             "train_s": 0.0, "epoch_times": []}
     if last_path.is_file():
         ck = load_checkpoint(last_path, map_location=device)
         check_fingerprint(ck, cfg, last_path)
+        check_schedule_epochs(ck["scheduler"], tc, last_path)
         model.load_state_dict(ck["model"])
         opt.load_state_dict(ck["optimizer"])
         sched.load_state_dict(ck["scheduler"])
         set_rng_state(ck["rng"])
         state.update(ck["state"])
-        check_schedule_epochs(state, tc, last_path)
         if state["epochs_done"] > epochs:
             raise UserError(
                 f"{last_path}: holds {state['epochs_done']} epochs, more than train.epochs={epochs}; "
