@@ -43,7 +43,9 @@ def l2_mm_per_mesh(pred_m, target_m) -> np.ndarray:
 
 def l2_mm_by_part(pred_m, target_m, part: np.ndarray, names: Sequence[str] | None = None) -> dict[str, float]:
     """Mean per-vertex error (mm) over all meshes and the vertices of each part (key: part name,
-    else ``part <id>``), in part-id order. Where a whole-mesh error comes from, e.g. the limbs."""
+    else ``component<id>``: a template without labels is split into its connected components, named
+    as data_pipelines.parameterize names them), in part-id order. Where a whole-mesh error comes
+    from, e.g. the limbs."""
     pred_m = np.asarray(pred_m, dtype=np.float64)
     target_m = np.asarray(target_m, dtype=np.float64)
     if pred_m.shape != target_m.shape or pred_m.ndim != 3:
@@ -52,7 +54,7 @@ def l2_mm_by_part(pred_m, target_m, part: np.ndarray, names: Sequence[str] | Non
     per_vertex = np.linalg.norm(pred_m - target_m, axis=-1).mean(axis=0) * 1000.0   # (V,)
     out = {}
     for pid in np.unique(part):
-        name = names[int(pid)] if names is not None and 0 <= int(pid) < len(names) else f"part {int(pid)}"
+        name = names[int(pid)] if names is not None and 0 <= int(pid) < len(names) else f"component{int(pid)}"
         out[str(name)] = float(per_vertex[part == pid].mean())
     return out
 

@@ -17,8 +17,10 @@ CITATION = (
 )
 HARDWARE = "RTX 2080Ti + AMD 3700X"
 
-#: Our dataset → the paper's dataset it stands in for.
+#: Our procedural dataset → the paper's dataset it stands in for.
 PAPER_DATASET = {"synth_face": "COMA", "synth_body": "DFAUST"}
+#: Our loader of the paper's own (licensed) dataset → that dataset.
+REAL_DATASET = {"coma": "COMA", "dfaust": "DFAUST"}
 
 #: Table I method order (rows) and display names.
 TABLE1_METHODS = ("lsa_small", "feastnet", "tdeform", "sis")
@@ -56,9 +58,27 @@ TABLE1: tuple[PaperRow, ...] = (
 )
 
 
+def paper_dataset(dataset: str) -> str | None:
+    """The paper's dataset (COMA | DFAUST) for our ``dataset``: the one a procedural dataset stands in
+    for, the one a real loader reads (coma, dfaust), or None (e.g. ``npy`` arrays, a user's dataset)."""
+    if dataset in ("COMA", "DFAUST"):
+        return dataset
+    return PAPER_DATASET.get(dataset) or REAL_DATASET.get(dataset)
+
+
+def dataset_relation(dataset: str) -> str | None:
+    """How ``dataset`` relates to the paper's: ``synth_face ↔ COMA`` (stands in) or ``coma = COMA``
+    (the same data, our split, profile and hardware); None when it has no paper counterpart."""
+    if dataset in PAPER_DATASET:
+        return f"{dataset} ↔ {PAPER_DATASET[dataset]}"
+    if dataset in REAL_DATASET:
+        return f"{dataset} = {REAL_DATASET[dataset]}"
+    return None
+
+
 def paper_row(dataset: str, method: str) -> PaperRow | None:
-    """The paper's Table I row for our ``dataset`` (synth_face/synth_body or COMA/DFAUST) and ``method``."""
-    paper_ds = PAPER_DATASET.get(dataset, dataset)
+    """The paper's Table I row for our ``dataset`` (synth_face/synth_body, coma/dfaust or COMA/DFAUST) and ``method``."""
+    paper_ds = paper_dataset(dataset)
     for row in TABLE1:
         if row.dataset == paper_ds and row.method == method:
             return row

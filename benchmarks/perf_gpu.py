@@ -45,7 +45,7 @@ import numpy as np
 import torch
 
 from benchmarks import perf
-from benchmarks.paper import HARDWARE as PAPER_HARDWARE, METHOD_LABELS, PAPER_DATASET, paper_row
+from benchmarks.paper import HARDWARE as PAPER_HARDWARE, METHOD_LABELS, paper_dataset, paper_row
 from data_pipelines.errors import UserError, report_user_errors
 
 REPO = perf.REPO
@@ -286,7 +286,7 @@ def render_markdown(res: dict[str, Any]) -> str:
     for ds, entry in res["datasets"].items():
         sp = entry["splits"]
         lines += [f"## {ds} ({entry['vertices']:,} vertices; train {sp['train']:,} / val {sp['val']:,} / test {sp['test']:,} meshes"
-                  f"; paper dataset: {PAPER_DATASET.get(ds, '–')})", ""]
+                  f"; paper dataset: {paper_dataset(ds) or '–'})", ""]
         head = ["method", "decoder params"] + [f"samples/s {p}" for p in precs]
         if "bf16" in precs:
             head.append("bf16 speed-up")

@@ -130,6 +130,6 @@ def test_by_part_error_is_the_mean_over_each_parts_vertices():
     part = np.array([0, 0, 7, 7, 7])
     assert M.l2_mm_by_part(P, X, part, ["head"] + [""] * 6 + ["leg"]) == \
         pytest.approx({"head": 1.0, "leg": 2.0})
-    assert M.l2_mm_by_part(P, X, part) == pytest.approx({"part 0": 1.0, "part 7": 2.0})
+    assert M.l2_mm_by_part(P, X, part) == pytest.approx({"component0": 1.0, "component7": 2.0})
     whole = M.l2_mm_per_mesh(P, X).mean()           # vertex-weighted average of the parts
     assert whole == pytest.approx((2 * 1.0 + 3 * 2.0) / 5)

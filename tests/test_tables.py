@@ -101,6 +101,34 @@ def test_table1_columns_rows_and_paper_values(recon_runs, tmp_path):
     assert "paper (COMA, RTX 2080Ti)" in tex and r"\checkmark" in tex
 
 
+def test_table1_on_the_papers_own_datasets(tmp_path):
+    """Runs on COMA / DFAUST (our loaders) sit beside the paper's row for that dataset; npy arrays
+    have no paper counterpart; a run without dense ground truth reads n/a, not missing."""
+    rng = np.random.default_rng(2)
+    runs = []
+    for ds in ("coma", "dfaust", "npy"):
+        m = _metrics(rng, "sis")
+        m.pop("dense_l2_mm")
+        m["profile"], m["data"] = "paper", "real"
+        runs.append(Run("reconstruction", ds, "sis", f"runs/{ds}", m))
+    df = tables.table1_frame(runs)
+    assert df.set_index("dataset").paper_l2_mm.to_dict() == pytest.approx({"coma": 0.179, "dfaust": 4.737, "npy": math.nan},
+                                                                            nan_ok=True)
+    assert df.set_index("dataset").paper_dataset.to_dict() == {"coma": "COMA", "dfaust": "DFAUST", "npy": ""}
+    tables.write_table1(df, tmp_path)
+    md = (tmp_path / "table1.md").read_text()
+    _check_markdown(md)
+    assert "## coma (paper: COMA)" in md and "## dfaust (paper: DFAUST)" in md and "## npy (not a dataset of the paper)" in md
+    assert "Here on the paper's own dataset (coma = COMA, dfaust = DFAUST)" in md and "No paper values for npy" in md
+    assert "synth_face ↔ COMA" not in md
+    coma_row = next(line for line in md.splitlines() if line.startswith("| SIS") and "0.179" in line)
+    assert coma_row.count("n/a") >= 2 and "missing" not in coma_row          # dense decoded / upsampled: n/a
+    text = rep.readme_text(tmp_path, ["paper (paper variant)"], datasets=["coma", "synth_body"])
+    assert "Our numbers are on coma (the paper's COMA: our split, profile and hardware), synth_body (procedural, " \
+           "stands in for DFAUST)" in text
+    assert rep.readme_text(tmp_path, ["quick"], datasets=["synth_face"]).count(rep.PROCEDURAL_SENTENCE) == 1
+
+
 def test_paper_table_matches_spec():
     assert len(paper.TABLE1) == 8
     coma = {r.method: r for r in paper.TABLE1 if r.dataset == "COMA"}
