@@ -84,6 +84,7 @@ stages:
         - benchmarks/layout.py
         - benchmarks/params.py
         - methods
+        - data_pipelines/cli.py
         - data_pipelines/errors.py
         - data_pipelines/mesh_io.py
         - data_pipelines/prepared.py
@@ -126,6 +127,7 @@ stages:
       - benchmarks/rundata.py
       - benchmarks/curves.py
       - methods
+      - data_pipelines/cli.py
       - data_pipelines/errors.py
       - data_pipelines/mesh_io.py
       - data_pipelines/prepared.py
@@ -168,6 +170,7 @@ stages:
       - benchmarks/rundata.py
       - benchmarks/curves.py
       - methods
+      - data_pipelines/cli.py
       - data_pipelines/errors.py
       - data_pipelines/mesh_io.py
       - data_pipelines/prepared.py

@@ -38,6 +38,7 @@ from benchmarks.runtime import (
     set_determinism,
 )
 from benchmarks.timing import time_inference
+from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import read_json, save_json
 
@@ -444,4 +445,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
+    check_overrides("config")
     main()

@@ -25,6 +25,7 @@ import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
 from benchmarks.layout import cfg_params_dir
+from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import save_json
 from methods import build_method
@@ -167,6 +168,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
+    check_overrides("config")
     sys.argv = [sys.argv[0]] + with_params_run_dir(sys.argv[1:])
     _hydra_main()
 

@@ -59,12 +59,21 @@ def build_commands(cfg: DictConfig) -> dict[str, str]:
     """The commands that build each input of a run (what DVC runs in the pipeline)."""
     prep = str(cfg.paths.prepared)
     labels = f" labels={prep}/labels.npy" if cfg.dataset.get("parts") else ""
+    from omegaconf import OmegaConf
+
+    def given(key):
+        value = OmegaConf.select(cfg, f"dataset.{key}", throw_on_missing=False)
+        return None if value in (None, "", "???") else value
+
     root = ""
     if "root" in cfg.dataset.keys():   # real data: prepare needs the download folder (keys(): also when ???)
-        from omegaconf import OmegaConf
-
-        given = OmegaConf.select(cfg, "dataset.root", throw_on_missing=False)
-        root = f" dataset.root={given if given not in (None, '???') else '<download folder>'}"
+        root = f" dataset.root={given('root') or '<download folder>'}"
+        if "labels" in cfg.dataset.keys() and (given("labels") or OmegaConf.is_missing(cfg.dataset, "labels")):
+            root += f" dataset.labels={given('labels') or '<labels .npy>'}"    # DFAUST's are required
+    names = given("part_names") if "part_names" in cfg.dataset.keys() else None
+    if names:
+        names = "[" + ",".join(str(n) for n in names) + "]"
+        root += f" 'dataset.part_names={names}'"
     smap = str(cfg.get("sphere_map", "auto") or "auto")
     smap = "" if smap == "auto" else f" map_method={smap}"
     return {
@@ -88,7 +97,8 @@ def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> Path:
     return p
 
 
-# where the raw data came from, not what was prepared: moving the downloads changes nothing
+# where the raw data came from, not what was prepared: moving the downloads changes nothing (their
+# content is compared by data_pipelines.prepare.check_source_matches)
 _ORIGIN_KEYS = ("root", "template", "labels", "files")
 
 
@@ -152,6 +162,9 @@ def load_run_data(cfg: DictConfig) -> RunData:
 
     prep = load_prepared(prepared_dir)
     check_prepared_matches(getattr(prep, "manifest", {}) or {}, cfg, prepared_dir)
+    from data_pipelines.prepare import check_source_matches
+
+    check_source_matches(prep, cfg.dataset, prepared_dir, _build_hint("prepare", cfg))
     sph = load_sphere(sphere_dir)
     check_sphere_map_matches(sph, cfg, sphere_dir)
     hier = load_hierarchy(hier_dir)

@@ -68,6 +68,7 @@ from benchmarks.runtime import (
     resolve_precision,
     set_rng_state,
 )
+from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import save_json
 
@@ -148,9 +149,27 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
             )
         if prev.get("status") == "finished":
             changed = config_diff({"eval": prev.get("eval", {})}, {"eval": _eval_config(cfg)})
-            log.warning("%s holds this config's finished run: re-evaluating it%s; metrics.json is rewritten",
-                        out, f" with changed settings ({'; '.join(d.replace('(checkpoint)', '(before)') for d in changed)})"
+            settings = (f" with changed settings ({'; '.join(d.replace('(checkpoint)', '(before)') for d in changed)})"
                         if changed else " (same settings)")
+            done = _finished_epochs(out)
+            if done is not None and done < int(cfg.train.epochs):   # train.epochs is not in the fingerprint
+                log.warning("%s holds this config's finished run of %d epochs: training it on to train.epochs=%d "
+                            "(from last.pt), then evaluating it%s; metrics.json is rewritten",
+                            out, done, int(cfg.train.epochs), settings)
+            else:
+                log.warning("%s holds this config's finished run: re-evaluating it%s; metrics.json is rewritten",
+                            out, settings)
+
+
+def _finished_epochs(out: Path) -> int | None:
+    """Epochs a finished run in ``out`` trained (its metrics.json), None when it does not say."""
+    import json
+
+    try:
+        n = json.loads((out / "metrics.json").read_text()).get("epochs_trained")
+    except Exception:
+        return None
+    return int(n) if isinstance(n, (int, float)) else None
 
 
 def _eval_config(cfg: DictConfig) -> dict:
@@ -444,6 +463,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
+    check_overrides("config")
     sys.argv = [sys.argv[0]] + defer_hydra_output_subdir(sys.argv[1:])
     _hydra_main()
 

@@ -54,6 +54,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
+from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import as_mesh_arrays, atomic_dir, save_json, sha256_arrays
 
@@ -562,4 +563,5 @@ def _hydra_main():
 
 
 if __name__ == "__main__":
+    check_overrides("hierarchy")
     _hydra_main()

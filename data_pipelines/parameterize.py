@@ -34,6 +34,7 @@ from pathlib import Path
 import hydra
 import numpy as np
 
+from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.holes import fill_and_map
 from data_pipelines.mesh_io import atomic_dir, read_mesh, save_json
@@ -292,4 +293,5 @@ def main(cfg) -> None:
 
 
 if __name__ == "__main__":
+    check_overrides("parameterize")
     main()

@@ -17,9 +17,10 @@ from pathlib import Path
 import numpy as np
 
 from data_pipelines import mesh_io
+from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.prepared import FORMAT_VERSION, MANIFEST, SPLIT_NAMES, _jsonable, save_npz_deterministic
-from data_pipelines.sources import MeshSource, open_source, rel_path, require
+from data_pipelines.sources import MeshSource, has, open_source, rel_path, require
 from data_pipelines.splits import NOTES, make_splits, subsample_splits
 
 CHUNK_BYTES = 64 << 20
@@ -167,6 +168,83 @@ def prepare(cfg) -> Path:
     return out
 
 
+def _given(ds, key: str):
+    """``dataset.<key>`` when it names something (not unset, ``???`` or null), else None."""
+    from omegaconf import OmegaConf
+
+    if not has(ds, key) or (OmegaConf.is_config(ds) and OmegaConf.is_missing(ds, key)):
+        return None
+    value = ds.get(key)
+    return None if value is None or str(value) in ("", "???") else value
+
+
+def check_source_matches(prepared, ds, prepared_dir: Path, hint: str) -> None:
+    """Refuse a run whose raw data (``dataset.root``, ``files``, ``template``, ``labels``) no longer
+    gives ``prepared`` — another download, subset or labels file under a path the config names.
+
+    The paths themselves may change (moved downloads are the same data); what is compared is the
+    content, cheaply: the sequence names and the mesh id at every prepared row's source index, the
+    template (vertices and faces), the part labels after ``dataset.parts``, and the first and last
+    mesh of every split byte for byte against the prepared arrays; labels and template only where
+    the run gives them. Synthetic data, and real data whose ``dataset.root`` the run does not give,
+    are not checked (training needs only the prepared folder). ``hint`` says how to rebuild."""
+    from omegaconf import OmegaConf
+
+    manifest = prepared.manifest or {}
+    if str(ds.get("source")) == "synthetic" or _given(ds, "root") is None or "splits" not in manifest:
+        return
+    built = manifest.get("dataset") or {}
+    labels_given = _given(ds, "labels") is not None
+    # a template given at prepare time and not now: the source's default template is not the one compared
+    template_checked = _given(ds, "template") is not None or not built.get("template")
+    probe = OmegaConf.create(OmegaConf.to_container(ds, resolve=True, throw_on_missing=False))
+    if not labels_given:
+        probe.labels = None
+    where = f"{Path(prepared_dir) / MANIFEST}"
+
+    def refuse(key: str, what: str) -> None:
+        raise UserError(f"{key}={_given(ds, key.split('.', 1)[1])}: not the data {prepared_dir} was prepared from "
+                        f"({what}; recorded in {where}); {hint} into another paths.data, or point {key} at "
+                        "the data it was prepared from")
+
+    if has(ds, "files") and "files" in built and list(built["files"] or []) != list(_given(ds, "files") or []):
+        refuse("dataset.files", f"prepared from {list(built['files'] or [])}")
+    source = open_source(probe)
+    try:
+        names = list(manifest.get("sequence_names") or [])
+        if names and list(source.sequence_names) != names:
+            extra = sorted(set(source.sequence_names) - set(names))[:3]
+            gone = sorted(set(names) - set(source.sequence_names))[:3]
+            refuse("dataset.root", f"{len(source.sequence_names)} sequences, prepared from {len(names)}"
+                   + (f"; new {extra}" if extra else "") + (f"; missing {gone}" if gone else ""))
+        for split in SPLIT_NAMES:
+            for idx, sid in zip(manifest["splits"][split]["index"], manifest["splits"][split]["ids"]):
+                if idx >= len(source) or source.ids[idx] != sid:
+                    got = source.ids[idx] if idx < len(source) else "nothing"
+                    refuse("dataset.root", f"source mesh {idx} is {got!r}, prepared as {sid!r}")
+        key = "dataset.template" if _given(ds, "template") is not None else "dataset.root"
+        if template_checked and source.template_V.shape != prepared.template_V.shape or source.F.shape != prepared.F.shape:
+            refuse(key, f"template ({source.template_note}) of {source.n_vertices} vertices / {len(source.F)} faces, "
+                   f"the prepared template.ply's {len(prepared.template_V)} / {len(prepared.F)}")
+        for what, a, b in (("faces", source.F, prepared.F), ("vertex coordinates", source.template_V, prepared.template_V)):
+            if template_checked and not np.array_equal(a, b):
+                refuse(key, f"template ({source.template_note}): other {what} than the prepared template.ply")
+        if labels_given:
+            labels, _ = select_parts(source.labels, source.part_names, ds.get("parts"), ds.get("labels"))
+            if (labels is None) != (prepared.labels is None) or (labels is not None and not np.array_equal(labels, prepared.labels)):
+                refuse("dataset.labels", "its part labels (after dataset.parts) differ from the prepared labels.npy")
+        for split in SPLIT_NAMES:
+            index = manifest["splits"][split]["index"]
+            rows = sorted({0, len(index) - 1}) if index else []
+            arr = prepared.split(split)
+            for r in rows:
+                if not np.array_equal(source.read([index[r]])[0], np.asarray(arr[r])):
+                    refuse("dataset.root", f"mesh {source.ids[index[r]]!r} has other coordinates than row {r} of "
+                           f"{split}.npy")
+    finally:
+        source.close()
+
+
 def _readable(folder: Path) -> None:
     """Temporary files/dirs are created 0600/0700: give the result the usual umask permissions."""
     import os
@@ -240,6 +318,7 @@ def _hydra_main():
 
 def main(argv: list[str] | None = None) -> None:
     args = list(sys.argv[1:] if argv is None else argv)
+    check_overrides("config", args)
     for key, override in _HYDRA_OVERRIDES:
         if not any(a.lstrip("+~").startswith(key) for a in args):
             args.append(override)

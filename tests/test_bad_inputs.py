@@ -186,6 +186,32 @@ def case_prepared_other_settings(tmp):
     return call, _run_outputs(out)
 
 
+def case_train_on_other_coma(tmp):
+    """COMA prepared from one download, trained with dataset.root naming another (one more subject)."""
+    from data_pipelines import hierarchy, parameterize
+
+    write_coma(tmp / "coma", frames=3)
+    base = ["dataset=coma", "dataset.size=full", f"paths.data={tmp / 'data'}"]
+    _prepare(tmp, *base[:2], f"dataset.root={tmp / 'coma'}")()
+    prep = tmp / "data" / "prepared" / "coma-full"
+    parameterize.run(OmegaConf.create({"mesh": str(prep / "template.ply"), "out": str(tmp / "data" / "sphere" / "coma-full")}))
+    hierarchy.run(str(prep / "template.ply"), str(tmp / "data" / "hierarchy" / "coma-full"))
+    shutil.copytree(tmp / "coma", tmp / "other")
+    shutil.copytree(tmp / "other" / "FaceTalk_170725_00137_TA", tmp / "other" / "FaceTalk_170809_00138_TA")
+    call, out = _train(tmp, *base[:2], f"dataset.root={tmp / 'other'}", "method=sis", data_root=tmp / "data")
+    return call, _run_outputs(out)
+
+
+def case_override(tmp, *overrides):
+    from data_pipelines.cli import override_error
+
+    return (lambda: override_error("config", list(overrides))), []
+
+
+def _rename_frame(path: Path) -> None:
+    path.rename(path.with_name(path.name.split(".")[0] + ".last.ply"))
+
+
 def case_run_on_other_data(tmp):
     """The same config pointed (paths.data) at a dataset whose train split differs."""
     import json
@@ -338,6 +364,9 @@ CASES: dict[str, Case] = {
         lambda t: (write_npy(t / "n"), np.save(t / "n" / "test.npy", np.zeros((0, 42, 3), np.float32)),
                    (_prepare(t, "dataset=npy", f"dataset.root={t / 'n'}", "dataset.size=full"), [t / "data"]))[2],
         r"dataset\.split=given: the test split is empty"),
+    "coma_name_without_frame": Case("prepare (COMA)", "a file named <expression>.last.ply (no frame number)",
+        lambda t: _coma(t, _rename_frame), r"cheeks_in\.last\.ply: file name is not <expression>\.<frame number>\.ply "
+                                            r"\(COMA's layout, e\.g\. cheeks_in\.000001\.ply\): its frame order is unknown"),
     "unknown_size": Case("prepare", "dataset.size=huge",
         lambda t: _coma(t, None, "dataset.size=huge"), r"dataset\.size='huge': unknown size \(use tiny, small or full\)"),
     "missing_mesh": Case("parameterize", "mesh=<a file that does not exist>",
@@ -374,6 +403,17 @@ CASES: dict[str, Case] = {
     "prepared_other_settings": Case("train", "data prepared with dataset.seed=0, run with dataset.seed=1",
         lambda t: case_prepared_other_settings(t),
         r"manifest\.json: prepared with other dataset settings \(dataset\.seed: 0 \(prepared\) vs 1 \(now\)\)"),
+    "train_on_other_download": Case("train (COMA)", "dataset.root naming another download than the data was prepared from",
+        case_train_on_other_coma, r"dataset\.root=.*other: not the data .*coma-full was prepared from \(8 sequences, "
+                                  r"prepared from 6; new \['FaceTalk_170809_00138_TA/.*; build it with `python -m "
+                                  r"data_pipelines\.prepare dataset=coma .*` \(or `dvc repro`\) into another paths\.data, "
+                                  r"or point dataset\.root at the data it was prepared from"),
+    "mistyped_key": Case("any entry point (CLI)", "train.epoch=1 (the key is train.epochs)",
+        lambda t: case_override(t, "train.epoch=1"),
+        r"train\.epoch=1: 'train\.epoch' is not a config key \(did you mean train\.epochs\?\); `--cfg job` prints every key"),
+    "unknown_option": Case("any entry point (CLI)", "method=sys (no conf/method/sys.yaml)",
+        lambda t: case_override(t, "method=sys"),
+        r"method=sys: no method config named 'sys' \(did you mean sis\? available: bci, feastnet, .*, tdeform\)"),
     "run_on_other_data": Case("train (resume)", "a finished run's folder, same config, paths.data with another train split",
         case_run_on_other_data, r"run: holds a run trained on other data \(train\.npy differ from "),
     "unknown_precision": Case("train", "train.precision=fp8",
@@ -480,12 +520,30 @@ def test_cli_refused_run_folder_keeps_its_hydra_files(tmp_path):
     assert snapshot([run]) == before
 
 
-def test_cli_unknown_method_is_hydras_message_without_traceback(tmp_path):
-    r = _cli(tmp_path, "benchmarks.train", "profile=test", "method=nope", f"hydra.run.dir={tmp_path / 'run'}")
-    assert r.returncode != 0
-    assert "Traceback" not in r.stderr
-    assert "Could not find 'method/nope'" in r.stderr
+@pytest.mark.parametrize("entry,args,message", [
+    ("benchmarks.train", ["method=nope"], r"error: method=nope: no method config named 'nope' \(available: bci, .*\)"),
+    ("benchmarks.train", ["train.epoch=1"], r"error: train\.epoch=1: 'train\.epoch' is not a config key \(did you mean "
+                                            r"train\.epochs\?\)"),
+    ("data_pipelines.prepare", ["dataset=coma", "dataset.roots=/x"], r"error: dataset\.roots=/x: 'dataset\.roots' is not "
+                                                                     r"a config key \(did you mean dataset\.root"),
+    ("data_pipelines.parameterize", ["mesh=x.ply", "out=y", "map_methd=balanced"], r"error: map_methd=balanced: .*did you "
+                                                                                   r"mean map_method\?"),
+])
+def test_cli_mistyped_key_or_option_is_one_line_exit_2(tmp_path, entry, args, message):
+    """Hydra would print its own lines, advising '+key=…' (append a key) for a typo; ours name the key."""
+    r = _cli(tmp_path, entry, "profile=test", *args, f"hydra.run.dir={tmp_path / 'run'}") if entry != \
+        "data_pipelines.parameterize" else _cli(tmp_path, entry, *args)
+    assert r.returncode == 2, r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and re.fullmatch(message + ".*", lines[0]), r.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_hydra_modes_and_own_keys_are_left_to_hydra():
+    from data_pipelines.cli import override_error
+
+    override_error("config", ["--cfg", "job", "train.epoch=1"])          # Hydra's flags: its own handling
+    override_error("config", ["hydra.run.dir=x", "+mine.key=1", "train.epochs=2", "~eval.dense"])
 
 
 # ------------------------------------------------------------------------------------ table

@@ -227,6 +227,82 @@ def test_prepare_npy_given(tmp_path):
     assert p.split("train").dtype == np.float32
 
 
+# ------------------------------------------------------------------ the run's raw data vs the prepared
+
+def _check_source(tmp_path, out, *overrides):
+    from data_pipelines.prepare import check_source_matches
+
+    cfg = make_cfg(tmp_path, *overrides)
+    check_source_matches(load_prepared(out), cfg.dataset, out, "build it with `prepare`")
+
+
+def test_source_check_moved_data_passes_other_data_is_refused(tmp_path):
+    write_coma(tmp_path / "coma", frames=3)
+    args = ("dataset=coma", "dataset.size=full")
+    out = run(tmp_path, *args, f"dataset.root={tmp_path / 'coma'}")
+    _check_source(tmp_path, out, *args, f"dataset.root={tmp_path / 'coma'}")
+    shutil.copytree(tmp_path / "coma", tmp_path / "moved")            # moved downloads: the same data
+    _check_source(tmp_path, out, *args, f"dataset.root={tmp_path / 'moved'}")
+    _check_source(tmp_path, out, *args)                               # no root given: prepared data as is
+    # one more subject: other sequences
+    other = tmp_path / "other"
+    shutil.copytree(tmp_path / "coma", other)
+    shutil.copytree(other / "FaceTalk_170725_00137_TA", other / "FaceTalk_170809_00138_TA")
+    with pytest.raises(UserError, match=r"dataset.root=.*other: not the data .*coma-full was prepared from \(8 "
+                                        r"sequences, prepared from 6; new \['FaceTalk_170809_00138_TA/.*manifest.json\); "
+                                        r"build it with `prepare` into another paths.data, or point dataset.root at"):
+        _check_source(tmp_path, out, *args, f"dataset.root={other}")
+    # same files, one mesh moved by 1 mm: the last test row differs
+    shutil.rmtree(other)
+    shutil.copytree(tmp_path / "coma", other)
+    p = load_prepared(out)
+    last, row = p.ids("test")[-1], len(p.ids("test")) - 1
+    V, F = small_template()
+    write_ply_file(other / last, p.split("test")[row] + 0.001, F)
+    with pytest.raises(UserError, match=rf"dataset.root=.*other: .*mesh '{last}' has other coordinates than row {row} "
+                                        r"of test.npy"):
+        _check_source(tmp_path, out, *args, f"dataset.root={other}")
+    # the first mesh (the template) changed
+    write_ply_file(other / p.ids("test")[0], p.split("test")[0] + 0.001, F)
+    with pytest.raises(UserError, match=r"dataset.root=.*other: .*template \(first mesh .*bareteeth.000001.ply\): "
+                                        r"other vertex coordinates than the prepared template.ply"):
+        _check_source(tmp_path, out, *args, f"dataset.root={other}")
+    # another template file
+    V2 = V.copy()
+    V2[0] += 0.01
+    write_ply_file(tmp_path / "template.ply", V2, F)
+    with pytest.raises(UserError, match=r"dataset.template=.*template.ply: not the data .*template \(dataset.template "
+                                        r".*template.ply\): other vertex coordinates"):
+        _check_source(tmp_path, out, *args, f"dataset.root={tmp_path / 'coma'}", f"dataset.template={tmp_path / 'template.ply'}")
+
+
+def test_source_check_labels(tmp_path):
+    write_dfaust(tmp_path / "df")
+    V, _ = small_template()
+    np.save(tmp_path / "labels.npy", body_labels(V))
+    args = ("dataset=dfaust", f"dataset.root={tmp_path / 'df'}", "dataset.size=full", "dataset.files=[registrations_f.hdf5]")
+    out = run(tmp_path, *args, f"dataset.labels={tmp_path / 'labels.npy'}")
+    _check_source(tmp_path, out, *args, f"dataset.labels={tmp_path / 'labels.npy'}")
+    _check_source(tmp_path, out, *args)                               # labels not given: not compared
+    other = body_labels(V)
+    other[:3] = (other[:3] + 1) % 6
+    np.save(tmp_path / "other.npy", other)
+    with pytest.raises(UserError, match=r"dataset.labels=.*other.npy: not the data .*its part labels"):
+        _check_source(tmp_path, out, *args, f"dataset.labels={tmp_path / 'other.npy'}")
+    with pytest.raises(UserError, match=r"dataset.files=\['registrations_f.hdf5', 'registrations_m.hdf5'\]: not the "
+                                        r"data .*dfaust-full was prepared from \(prepared from \['registrations_f.hdf5'\]"):
+        _check_source(tmp_path, out, "dataset=dfaust", f"dataset.root={tmp_path / 'df'}", "dataset.size=full")
+    with pytest.raises(UserError, match=r"dataset.root=.*df2: folder not found"):
+        _check_source(tmp_path, out, *args[:1], f"dataset.root={tmp_path / 'df2'}", *args[2:])
+    # prepared with a template file, trained without naming it: the template is not compared
+    V2 = V.copy()
+    write_ply_file(tmp_path / "t.ply", V2 * 1.01, small_template()[1])
+    out = run(tmp_path, *args, f"dataset.labels={tmp_path / 'labels.npy'}", f"dataset.template={tmp_path / 't.ply'}",
+              "paths.data=" + str(tmp_path / "d2"))
+    _check_source(tmp_path, out, *args, "paths.data=" + str(tmp_path / "d2"))
+
+
+
 # -------------------------------------------------------------------------------------- bad input
 
 def test_bad_inputs_leave_nothing(tmp_path):

@@ -218,6 +218,23 @@ def test_coma_bad_inputs(tmp_path):
     # macOS resource forks (._*.ply) are not meshes: skipped, as the peers' glob skips them
     (first.parent / ("._" + first.name)).write_bytes(b"\x00\x05\x16\x07")
     assert open_source(cfg(source="coma", root=str(tmp_path / "c"))).ids == rels
+    # a name without a frame number: its place in time is unknown, refused by name
+    odd = first.parent / f"{first.parent.name}.final.ply"
+    write_ply_file(odd, V, F)
+    with pytest.raises(UserError, match=rf"{odd}: file name is not <expression>.<frame number>.ply \(COMA's layout, "
+                                        rf"e.g. {first.parent.name}.000001.ply\)"):
+        open_source(cfg(source="coma", root=str(tmp_path / "c")))
+
+
+def test_coma_frames_sort_by_number(tmp_path):
+    """Unpadded frame numbers (a renamed tree) sort in time order, not as strings (1, 10, 11, 2, …);
+    COMA's zero-padded names sort as before."""
+    V, F = small_template()
+    for t in (1, 2, 10, 11):
+        write_ply_file(tmp_path / "c" / SUBJECTS[0] / "smile" / f"smile.{t}.ply", coma_mesh(V, 0, 0, t), F)
+    src = open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    assert [i.rsplit("/", 1)[1] for i in src.ids] == ["smile.1.ply", "smile.2.ply", "smile.10.ply", "smile.11.ply"]
+    np.testing.assert_allclose(src.read([2])[0], coma_mesh(V, 0, 0, 10), atol=1e-7)
 
 
 # ------------------------------------------------------------------------------------------- DFAUST

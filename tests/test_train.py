@@ -178,6 +178,21 @@ def test_missing_prepared_data_names_the_build_command(tmp_path):
         train(cfg, build_method=tiny_method)
 
 
+def test_build_hint_for_real_data_names_root_labels_and_part_names():
+    """The rebuild command a refusal prints must run as printed: DFAUST's required labels and the
+    part names that shaped the prepared data are in it."""
+    from benchmarks.rundata import build_commands
+
+    cmds = build_commands(compose_cfg(["dataset=dfaust", "profile=paper", "dataset.part_names=[head,torso]"]))
+    assert cmds["prepare"].endswith("dataset=dfaust dataset.size=full dataset.root=<download folder> "
+                                    "dataset.labels=<labels .npy> 'dataset.part_names=[head,torso]'")
+    assert "part_names" not in cmds["parameterize"]       # its labels are the prepared (merged) ones
+    cmds = build_commands(compose_cfg(["dataset=dfaust", "profile=paper", "dataset.root=/d", "dataset.labels=/d/l.npy"]))
+    assert cmds["prepare"].endswith("dataset.root=/d dataset.labels=/d/l.npy")
+    assert build_commands(compose_cfg(["dataset=coma", "profile=paper"]))["prepare"].endswith(
+        "dataset.root=<download folder>")                  # COMA's labels are optional: not asked for
+
+
 def test_rerunning_a_finished_run_only_re_evaluates(tmp_path, data, caplog):
     a = run(tmp_path, data)
     mtime = (tmp_path / "checkpoints" / "last.pt").stat().st_mtime_ns
@@ -186,6 +201,13 @@ def test_rerunning_a_finished_run_only_re_evaluates(tmp_path, data, caplog):
     assert strip_s(a) == strip_s(b)
     assert (tmp_path / "checkpoints" / "last.pt").stat().st_mtime_ns == mtime   # no epoch retrained
     assert "finished run: re-evaluating it (same settings); metrics.json is rewritten" in caplog.text
+    # more epochs than it finished: said as what happens (trained on, then evaluated)
+    caplog.clear()
+    with caplog.at_level("WARNING", logger="benchmarks"):
+        c = run(tmp_path, data, ["train.epochs=4"])
+    assert c["epochs_trained"] == 4
+    assert ("finished run of 3 epochs: training it on to train.epochs=4 (from last.pt), then evaluating it "
+            "(same settings)") in caplog.text and "re-evaluating" not in caplog.text
 
 
 @pytest.fixture(scope="module")

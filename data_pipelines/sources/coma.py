@@ -1,7 +1,10 @@
 """COMA registered meshes: ``<root>/<subject>/<expression>/<expression>.<6-digit frame>.ply``.
 
 Paths are globbed as ``*/*/*.ply`` and **sorted** (the peers use filesystem order, which is not
-portable). Sequence = ``<subject>/<expression>``; group (for the extrapolation split) = expression.
+portable) by subject, expression, file stem and frame number: COMA's zero-padded names sort the same
+as plain strings, and a tree renamed without the padding (``bareteeth.12.ply``) keeps its frames in
+time order, which the ``runs`` split and ``val=last`` rely on. A file whose name has no frame number
+is refused by name. Sequence = ``<subject>/<expression>``; group (for the extrapolation split) = expression.
 Meshes are read with ``mesh_io.parse_ply`` (binary or ASCII; falls back to trimesh for unusual
 layouts); every frame's triangles are checked against the template's (a file cut short in its face
 block or of another topology is refused), and each file is hashed while it is read. Hidden files
@@ -10,6 +13,7 @@ block or of another topology is refused), and each file is hashed while it is re
 from __future__ import annotations
 
 import hashlib
+import re
 from pathlib import Path
 
 import numpy as np
@@ -17,6 +21,18 @@ import numpy as np
 from data_pipelines import mesh_io
 from data_pipelines.errors import UserError
 from data_pipelines.sources import MeshSource, existing_dir, frames_within_sequences, load_labels, rel_path, require, has
+_FRAME = re.compile(r"^(?P<stem>.+)\.(?P<frame>\d+)\.ply$")
+
+
+def _frame_key(root: Path, rel: str) -> tuple:
+    """Sort key of ``<subject>/<expression>/<stem>.<frame>.ply``: the frame compared as a number."""
+    subject, expression, name = rel.split("/")
+    m = _FRAME.match(name)
+    if m is None:
+        raise UserError(f"{root / rel}: file name is not <expression>.<frame number>.ply (COMA's layout, e.g. "
+                        f"{expression}.000001.ply): its frame order is unknown")
+    return subject, expression, m["stem"], int(m["frame"]), rel
+
 
 class ComaSource(MeshSource):
     root: Path
@@ -28,7 +44,8 @@ class ComaSource(MeshSource):
         root = existing_dir(ds, "root")
         # hidden entries (macOS ``._*`` resource forks, ``.git``) are skipped, as the peers' glob.glob does
         found = (p.relative_to(root).as_posix() for p in root.glob("*/*/*.ply") if p.is_file())
-        rel = sorted(r for r in found if not any(part.startswith(".") for part in r.split("/")))
+        rel = sorted((r for r in found if not any(part.startswith(".") for part in r.split("/"))),
+                     key=lambda r: _frame_key(root, r))
         if not rel:
             raise UserError(f"dataset.root={root}: no meshes found (expected <subject>/<expression>/<expression>.<frame>.ply)")
         template = require(ds, "template") if has(ds, "template") else None
