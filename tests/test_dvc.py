@@ -161,6 +161,30 @@ def test_launcher_forwards_changed_leaves(tmp_path):
                        "out=data/hierarchy/synth_face-full"]
 
 
+def test_launcher_drives_a_real_dataset(tmp_path, capsys):
+    """`dvc exp run -S dataset=dfaust -S dataset.root=… -S dataset.labels=… -S 'dataset.part_names=[…]'`:
+    the DFAUST items get the download keys (the base config's mandatory '???' is no obstacle); the
+    other matrix datasets never get another dataset's downloads."""
+    names = "[head,torso,left_arm,right_arm,left_hand,right_hand,left_leg,right_leg,left_foot,right_foot]"
+    params = launch.composed_params(["dataset=dfaust", "profile=paper", "dataset.root=/d/dfaust",
+                                     "dataset.labels=/d/parts.npy", f"dataset.part_names={names}"])
+    choices, changed = launch.user_overrides(params)
+    assert choices["dataset"] == "dfaust" and changed["dataset.root"] == "/d/dfaust"
+    cmd, cfg = launch.build_command("prepare", {"dataset": "dfaust"}, params)
+    assert {"dataset.root=/d/dfaust", "dataset.labels=/d/parts.npy", f"dataset.part_names={names}"} <= set(cmd)
+    assert cfg.dataset.labels == "/d/parts.npy"
+    for item in ({"dataset": "coma"}, {"dataset": "synth_body"}):
+        capsys.readouterr()
+        cmd, _ = launch.build_command("prepare", item, params)
+        assert not any(c.startswith(("dataset.root", "dataset.labels", "dataset.part_names")) for c in cmd), cmd
+        if item["dataset"] == "coma":
+            assert "not passed to dataset=coma: dataset.root, dataset.labels, dataset.part_names" in capsys.readouterr().out
+    # the mandatory root left unset: the stage gets no root and prepare names the key
+    params = launch.composed_params(["dataset=coma", "profile=paper"])
+    cmd, _ = launch.build_command("prepare", {"dataset": "coma"}, params)
+    assert not any(c.startswith("dataset.root") for c in cmd)
+
+
 def test_sphere_map_flows_through_the_parameterize_stage():
     """`-S sphere_map=balanced`: the parameterize stage builds the balanced map (dvc.yaml lists the
     key as its parameter) and the train runs get the key (their run data check compares it)."""

@@ -89,3 +89,22 @@ def test_the_same_sweep_again_is_allowed(tmp_path):
     with pytest.raises(SystemExit) as exc:
         RefuseOtherSweep().on_multirun_start(cfg("1e-2"))
     assert exc.value.code == 2
+
+
+def test_the_same_sweep_reordered_is_refused_saying_why(tmp_path, capsys):
+    """Hydra numbers the jobs in override order: the same overrides reordered would put other
+    configs into the job folders, so the refusal says so and gives the recorded order."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.sweep_guard import RefuseOtherSweep
+
+    def cfg(*task):
+        return OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}, "sweeper": {"params": None},
+                                           "overrides": {"task": list(task)}}})
+    OmegaConf.save(cfg("train.lr=1e-3,1e-2", "method.latent=16,32"), tmp_path / "multirun.yaml")
+    with pytest.raises(SystemExit) as exc:
+        RefuseOtherSweep().on_multirun_start(cfg("method.latent=16,32", "train.lr=1e-3,1e-2"))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "holds this sweep with its overrides in another order" in err
+    assert "give them as recorded (train.lr=1e-3,1e-2 method.latent=16,32)" in err

@@ -61,6 +61,8 @@ from data_pipelines.errors import UserError, report_user_errors
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
 MATRIX_GROUPS = ("dataset", "method", "task")
+# where one dataset's downloads are: passed only to the matrix items of the dataset params.yaml chooses
+ORIGIN_KEYS = ("dataset.root", "dataset.files", "dataset.template", "dataset.labels", "dataset.part_names")
 STAGES = ("prepare", "parameterize", "hierarchy", "count_params", "train")
 DVC_YAML = REPO / "dvc.yaml"
 
@@ -139,6 +141,8 @@ def _leaves(node, prefix: str = "") -> Iterable[tuple[str, Any, bool]]:
             if len(value) == 0:
                 yield path, {}, False
             yield from _leaves(value, path + ".")
+        elif OmegaConf.is_missing(node, key):     # a mandatory '???' (a real dataset's root): as params.yaml holds it
+            yield path, "???", False
         else:
             yield path, _plain(node[key]), False
 
@@ -292,9 +296,11 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
         print(f"launch: note: params.yaml chooses {', '.join(ignored)}; the dvc.yaml matrix decides these groups")
     cfg0 = compose(groups)
     keys0 = {k for k, _, _ in _leaves(cfg0)}
-    passed, skipped = [], []
+    passed, skipped, elsewhere = [], [], []
     for key, value in changed.items():
-        if key in keys0:
+        if key in ORIGIN_KEYS and item.get("dataset", choices.get("dataset")) != choices.get("dataset"):
+            elsewhere.append(key)     # another dataset's downloads: never this item's
+        elif key in keys0:
             passed.append(f"{key}={format_value(value)}")
         elif OmegaConf.select(cfg0, key, default=_ABSENT) is _ABSENT and not any(k.startswith(key + ".") for k in keys0) \
                 and key.split(".")[0] not in MATRIX_GROUPS:
@@ -303,6 +309,9 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
             skipped.append(key)
     if skipped:
         print(f"launch: not passed to this run (its config has no such key): {', '.join(skipped)}")
+    if elsewhere:
+        print(f"launch: not passed to dataset={item['dataset']}: {', '.join(elsewhere)} (params.yaml gives them for "
+              f"dataset={choices.get('dataset')}; one real dataset per DVC experiment)")
     cfg = compose(groups + passed) if passed else cfg0
     return groups + passed, cfg
 
