@@ -539,11 +539,30 @@ def test_cli_mistyped_key_or_option_is_one_line_exit_2(tmp_path, entry, args, me
     assert not (tmp_path / "run").exists()
 
 
-def test_hydra_modes_and_own_keys_are_left_to_hydra():
+def test_overrides_check_covers_hydra_keys_and_sweeps_and_leaves_hydras_flags(monkeypatch):
+    import shutil
+
     from data_pipelines.cli import override_error
 
     override_error("config", ["--cfg", "job", "train.epoch=1"])          # Hydra's flags: its own handling
     override_error("config", ["hydra.run.dir=x", "+mine.key=1", "train.epochs=2", "~eval.dense"])
+    slurm_sweep = ["-m", "+experiment=sweep_sis_lr_latent", "hydra/launcher=slurm", "hydra.launcher.partition=gpu",
+                   "train.lr=1e-3,1e-2", "seed=range(2,5)"]
+    real_which = shutil.which
+    monkeypatch.setattr(shutil, "which", lambda name: None if name == "sbatch" else real_which(name))
+    with pytest.raises(UserError, match=r"hydra/launcher=slurm: no `sbatch` on PATH .* or use hydra/launcher=local_joblib"):
+        override_error("config", slurm_sweep)                          # not on a cluster: before multirun.yaml is written
+    monkeypatch.setattr(shutil, "which", lambda name: "/usr/bin/sbatch" if name == "sbatch" else real_which(name))
+    override_error("config", slurm_sweep)                              # on a login node: goes on
+    with pytest.raises(UserError, match=r"hydra/launcher=slurmm: no hydra/launcher config named 'slurmm' "
+                                        r"\(did you mean slurm"):
+        override_error("config", ["-m", "hydra/launcher=slurmm"])
+    with pytest.raises(UserError, match=r"hydra\.launcher\.partitio=gpu: .*did you mean hydra\.launcher\.partition\?"):
+        override_error("config", ["--multirun", "hydra/launcher=slurm", "hydra.launcher.partitio=gpu"])
+    with pytest.raises(UserError, match=r"train\.epoch=1: .*did you mean train\.epochs"):    # beside a sweep
+        override_error("config", ["-m", "train.lr=1e-3,1e-2", "train.epoch=1"])
+    with pytest.raises(UserError, match=r"--cfg and --multirun: Hydra runs one of"):
+        override_error("config", ["-m", "--cfg", "hydra"])
 
 
 # ------------------------------------------------------------------------------------ table
