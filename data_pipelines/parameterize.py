@@ -13,10 +13,22 @@ sphere (``spherical.spherical_map``) and writes, atomically:
   fill vertices last) and ``part_ids`` (P,), for dense decoding inside fill patches;
   and ``map_method`` (the ``map_method`` it was built with; the runs check it against ``sphere_map``);
 * ``<dir>/quality.json``: one object per part (``map_quality`` statistics over the part's template
-  faces, ``min_sphere_edge`` and ``log_area_std`` included; ``flips`` over all closed faces), with
+  faces, ``min_sphere_edge`` and ``log_area_std`` included; ``flips``, ``flipped_area_fraction``,
+  ``closed_min_relative_area`` and ``geodesic_area_fraction`` over all closed faces, fill faces
+  included, whose fill vertices sphere.npz does not store on the mesh side; ``flips_template`` over
+  the template faces), with
   ``candidates`` (every candidate map: method, flips, angle error, log-area std, min sphere edge,
   seconds, chosen) and, for ``map_method=balanced``, ``balanced`` (sweeps, goal_reached, figures
   before and after) and ``conformal_method``.
+
+Definitions (``spherical.map_quality``): triangles are flat on both sides (chordal on the sphere), so
+angle errors are per corner |mesh angle − chordal angle| in degrees (std: population, ddof 0); area
+ratios are normalised by the faces' own totals (not 4π); ``centroid_norm`` is Baden's |Σ m_T ĉ_T|
+(mesh-area weights m_T, unit face directions ĉ_T), the quantity Möbius centring drives to 0, not the
+centroid of the mapped surface; ``min_sphere_edge`` and ``crowded_edges`` (shorter than
+``CROWDED_EDGE``) count each template edge once. With labels, a face whose corners carry two labels
+belongs to no part (its edges join two parts' maps), so a part's ``faces`` can sum to fewer than the
+template's.
 
 ``map_method=balanced`` (conf/parameterize.yaml ``balanced.*``): a part whose map does not reach the
 goal within ``balanced.max_sweeps`` gets a warning naming it; its map is still flip-free and written.
@@ -127,7 +139,8 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
                   "centroid_norm", "unit_norm_error", "finite"):
             rec[k] = q_t[k]
         rec["geodesic_area_fraction"] = q_c["geodesic_area_fraction"]
-        edges = np.linalg.norm(m.sphere[:n][p.faces] - m.sphere[:n][np.roll(p.faces, -1, axis=1)], axis=2)
+        pairs = np.unique(np.sort(np.stack([p.faces, np.roll(p.faces, -1, axis=1)], -1).reshape(-1, 2), axis=1), axis=0)
+        edges = np.linalg.norm(m.sphere[:n][pairs[:, 0]] - m.sphere[:n][pairs[:, 1]], axis=1)   # each edge once
         rec["min_sphere_edge"] = float(edges.min())
         rec["crowded_edges"] = int((edges < CROWDED_EDGE).sum())
         # every candidate map with its figures (method, flips, angle error, log-area std, min edge, s);

@@ -162,15 +162,16 @@ def test_crowded_map_is_reported(tmp_path, capsys):
     V, F = capsule_mesh(6.0, 12)      # length/circumference 6, twice the quality bar's longest tube
     p = parameterize(V, F)
     q = p.quality[0]
-    assert q["flips"] == 0 and q["crowded_edges"] > 0      # measured: 1,536 edges, min 3.7e-9
+    assert q["flips"] == 0 and q["crowded_edges"] > 0      # measured: 768 edges, min 3.7e-9
     S = p.sphere
-    e = np.linalg.norm(S[F] - S[np.roll(F, -1, axis=1)], axis=2)
+    edges = {tuple(sorted(e)) for f in F.tolist() for e in ((f[0], f[1]), (f[1], f[2]), (f[2], f[0]))}
+    e = np.array([np.linalg.norm(S[a] - S[b]) for a, b in edges])          # each edge once
     assert q["min_sphere_edge"] == pytest.approx(e.min(), rel=1e-12)
     assert q["crowded_edges"] == int((e < 1e-6).sum())
     write_ply(tmp_path / "tube.ply", V, F)
     run({"mesh": str(tmp_path / "tube.ply"), "out": str(tmp_path / "out")})
     err = capsys.readouterr().err
-    assert "warning: part 0 component0: 1536 template edges shorter than 1e-06 on the sphere" in err, err
+    assert f"warning: part 0 component0: {q['crowded_edges']} template edges shorter than 1e-06 on the sphere" in err, err
     V, F = capsule_mesh(3.0, 12)      # the quality bar's longest tube: min edge 5.6e-5, no warning
     assert parameterize(V, F).quality[0]["crowded_edges"] == 0
 
