@@ -31,8 +31,9 @@ stages:
         - data_pipelines/synthetic
         - data_pipelines/mesh_io.py
         - conf/dataset/${item}.yaml
-      params:   # prepare reads only cfg.dataset and cfg.paths
+      params:   # prepare reads only cfg.dataset and cfg.paths (downloads: the real datasets' dataset.*)
         - dataset
+        - downloads
         - paths
       outs:
         - ${paths.data}/prepared/${item}-${dataset.size}

@@ -3,6 +3,22 @@ seeds: null
 out_dir: null
 profile_name: quick
 sphere_map: auto
+downloads:
+  coma:
+    root: null
+    template: null
+    labels: null
+    part_names: null
+  dfaust:
+    root: null
+    template: null
+    labels: null
+    part_names: null
+  npy:
+    root: null
+    template: null
+    labels: null
+    part_names: null
 paths:
   data: data
   runs: runs

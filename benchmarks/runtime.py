@@ -35,6 +35,13 @@ VOLATILE_KEYS = (
     "train.threads",
     "train.seed_workers",
     "paths",
+    # where the raw data lies, not what it is: a moved download resumes its runs; the data itself is
+    # checked by content (run.json "data", data_pipelines.prepare.check_source_matches)
+    "dataset.root",
+    "dataset.files",
+    "dataset.template",
+    "dataset.labels",
+    "downloads",
 )
 
 # Keys added after runs were published, elided from the fingerprint while they hold the value that

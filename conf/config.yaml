@@ -22,6 +22,15 @@ profile_name: custom
 # (data_pipelines/balanced.py); choi | cmcf. Train runs refuse a sphere map built with another value.
 sphere_map: auto
 
+# Where the real datasets lie, for a DVC run over several at once (benchmarks/stages/launch.py passes
+# downloads.<dataset>.<key> as dataset.<key> to that dataset's stages): dvc exp run
+# -S downloads.coma.root=/data/COMA_data -S downloads.dfaust.root=… with matrix datasets [coma, dfaust].
+# null = not given. Not part of any run's identity (the data is checked by content, not by path).
+downloads:
+  coma: {root: null, template: null, labels: null, part_names: null}
+  dfaust: {root: null, template: null, labels: null, part_names: null}
+  npy: {root: null, template: null, labels: null, part_names: null}
+
 paths:
   data: data
   # Run folders (benchmarks/layout.py): <runs>/<profile>/<dataset>-<size>/<task>/<method>/seed<k>/

@@ -183,6 +183,19 @@ def test_launcher_drives_a_real_dataset(tmp_path, capsys):
     params = launch.composed_params(["dataset=coma", "profile=paper"])
     cmd, _ = launch.build_command("prepare", {"dataset": "coma"}, params)
     assert not any(c.startswith("dataset.root") for c in cmd)
+    # several real datasets in one run: downloads.<dataset>.<key> → that dataset's dataset.<key> only
+    params = launch.composed_params(["profile=paper", "downloads.coma.root=/d/coma", "downloads.dfaust.root=/d/dfaust",
+                                     "downloads.dfaust.labels=/d/parts.npy", f"downloads.dfaust.part_names={names}"])
+    cmd, _ = launch.build_command("prepare", {"dataset": "coma"}, params)
+    assert "dataset.root=/d/coma" in cmd and not any(c.startswith(("dataset.labels", "downloads")) for c in cmd)
+    cmd, cfg = launch.build_command("train", {"dataset": "dfaust", "method": "sis", "task": "reconstruction"}, params)
+    assert {"dataset.root=/d/dfaust", "dataset.labels=/d/parts.npy", f"dataset.part_names={names}"} <= set(cmd)
+    assert not any(c.startswith("downloads") for c in cmd) and cfg.dataset.root == "/d/dfaust"
+    cmd, _ = launch.build_command("prepare", {"dataset": "synth_face"}, params)
+    assert not any(c.startswith(("dataset.root", "downloads")) for c in cmd)
+    params = launch.composed_params(["dataset=coma", "profile=paper", "dataset.root=/a", "downloads.coma.root=/b"])
+    with pytest.raises(launch.UserError, match=r"dataset.root=/a and downloads.coma.root=/b name two places"):
+        launch.build_command("prepare", {"dataset": "coma"}, params)
 
 
 def test_sphere_map_flows_through_the_parameterize_stage():

@@ -178,6 +178,17 @@ def test_missing_prepared_data_names_the_build_command(tmp_path):
         train(cfg, build_method=tiny_method)
 
 
+def test_where_the_downloads_lie_is_not_part_of_a_runs_identity():
+    """A moved download (dataset.root, labels, template, files; downloads.*) keeps the fingerprint,
+    so its runs resume; what the data is, is checked by content (run.json 'data', the source check)."""
+    from benchmarks.runtime import fingerprint
+
+    base = ["dataset=dfaust", "profile=paper", "dataset.root=/a", "dataset.labels=/a/l.npy"]
+    moved = ["dataset=dfaust", "profile=paper", "dataset.root=/b", "dataset.labels=/b/l.npy", "downloads.coma.root=/c"]
+    assert fingerprint(compose_cfg(base)) == fingerprint(compose_cfg(moved))
+    assert fingerprint(compose_cfg(base)) != fingerprint(compose_cfg(base + ["dataset.split=runs"]))
+
+
 def test_build_hint_for_real_data_names_root_labels_and_part_names():
     """The rebuild command a refusal prints must run as printed: DFAUST's required labels and the
     part names that shaped the prepared data are in it."""

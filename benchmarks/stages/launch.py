@@ -297,8 +297,19 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
     cfg0 = compose(groups)
     keys0 = {k for k, _, _ in _leaves(cfg0)}
     passed, skipped, elsewhere = [], [], []
-    for key, value in changed.items():
-        if key in ORIGIN_KEYS and item.get("dataset", choices.get("dataset")) != choices.get("dataset"):
+    dataset = item.get("dataset", choices.get("dataset"))
+    # downloads.<dataset>.<key> (several real datasets in one run) → this item's dataset.<key>
+    own = {f"dataset.{k.rsplit('.', 1)[1]}": v for k, v in changed.items()
+           if k.startswith(f"downloads.{dataset}.") and v is not None}
+    for key, value in own.items():
+        given = changed.get(key) if dataset == choices.get("dataset") else None
+        if given is not None and given != value:
+            raise UserError(f"params.yaml: {key}={format_value(given)} and downloads.{dataset}.{key.split('.', 1)[1]}="
+                            f"{format_value(value)} name two places for dataset={dataset}; give one")
+    for key, value in {**changed, **own}.items():
+        if key.startswith("downloads."):
+            continue                  # not a run setting: passed as the matching item's dataset.* above
+        if key in ORIGIN_KEYS and key not in own and dataset != choices.get("dataset"):
             elsewhere.append(key)     # another dataset's downloads: never this item's
         elif key in keys0:
             passed.append(f"{key}={format_value(value)}")
@@ -311,7 +322,7 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
         print(f"launch: not passed to this run (its config has no such key): {', '.join(skipped)}")
     if elsewhere:
         print(f"launch: not passed to dataset={item['dataset']}: {', '.join(elsewhere)} (params.yaml gives them for "
-              f"dataset={choices.get('dataset')}; one real dataset per DVC experiment)")
+              f"dataset={choices.get('dataset')}; give another dataset's as downloads.{item['dataset']}.<key>)")
     cfg = compose(groups + passed) if passed else cfg0
     return groups + passed, cfg
 
