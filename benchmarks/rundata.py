@@ -14,6 +14,7 @@ import numpy as np
 from omegaconf import DictConfig
 
 from data_pipelines.errors import UserError
+from data_pipelines.sources import ORIGIN_KEYS
 
 # Full-size vertex counts the nominal SR point counts refer to (SPEC §3.5).
 NOMINAL_VERTICES = {"face": 5023, "body": 6890}
@@ -61,16 +62,15 @@ def build_commands(cfg: DictConfig) -> dict[str, str]:
     labels = f" labels={prep}/labels.npy" if cfg.dataset.get("parts") else ""
     from omegaconf import OmegaConf
 
-    def given(key):
-        value = OmegaConf.select(cfg, f"dataset.{key}", throw_on_missing=False)
-        return None if value in (None, "", "???") else value
+    from data_pipelines.sources import given
 
+    ds = cfg.dataset
     root = ""
-    if "root" in cfg.dataset.keys():   # real data: prepare needs the download folder (keys(): also when ???)
-        root = f" dataset.root={given('root') or '<download folder>'}"
-        if "labels" in cfg.dataset.keys() and (given("labels") or OmegaConf.is_missing(cfg.dataset, "labels")):
-            root += f" dataset.labels={given('labels') or '<labels .npy>'}"    # DFAUST's are required
-    names = given("part_names") if "part_names" in cfg.dataset.keys() else None
+    if "root" in ds.keys():   # real data: prepare needs the download folder (keys(): also when ???)
+        root = f" dataset.root={given(ds, 'root') or '<download folder>'}"
+        if "labels" in ds.keys() and (given(ds, "labels") or OmegaConf.is_missing(ds, "labels")):
+            root += f" dataset.labels={given(ds, 'labels') or '<labels .npy>'}"    # DFAUST's are required
+    names = given(ds, "part_names")
     if names:
         names = "[" + ",".join(str(n) for n in names) + "]"
         root += f" 'dataset.part_names={names}'"
@@ -97,9 +97,6 @@ def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> Path:
     return p
 
 
-# where the raw data came from, not what was prepared: moving the downloads changes nothing (their
-# content is compared by data_pipelines.prepare.check_source_matches)
-_ORIGIN_KEYS = ("root", "template", "labels", "files")
 
 
 def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) -> None:
@@ -118,7 +115,7 @@ def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) 
     if not isinstance(built, dict):
         return
     diff = [f"dataset.{k}: {built[k]!r} (prepared) vs {want[k]!r} (now)" for k in sorted(want)
-            if k in built and k not in _ORIGIN_KEYS and built[k] != want[k]]
+            if k in built and k not in ORIGIN_KEYS and built[k] != want[k]]
     if diff:
         raise UserError(f"{Path(prepared_dir) / 'manifest.json'}: prepared with other dataset settings "
                         f"({'; '.join(diff)}); {_build_hint('prepare', cfg)} into another paths.data, "

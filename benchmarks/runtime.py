@@ -18,6 +18,7 @@ from omegaconf import DictConfig, OmegaConf
 
 from benchmarks import allocator
 from data_pipelines.errors import UserError
+from data_pipelines.sources import ORIGIN_KEYS
 from data_pipelines.mesh_io import atomic_path
 
 # Config keys that do not change what a run computes: they may differ between a run and its resume.
@@ -37,10 +38,7 @@ VOLATILE_KEYS = (
     "paths",
     # where the raw data lies, not what it is: a moved download resumes its runs; the data itself is
     # checked by content (run.json "data", data_pipelines.prepare.check_source_matches)
-    "dataset.root",
-    "dataset.files",
-    "dataset.template",
-    "dataset.labels",
+    *(f"dataset.{k}" for k in ORIGIN_KEYS),
     "downloads",
 )
 

@@ -20,7 +20,7 @@ from data_pipelines import mesh_io
 from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.prepared import FORMAT_VERSION, MANIFEST, SPLIT_NAMES, _jsonable, save_npz_deterministic
-from data_pipelines.sources import MeshSource, has, open_source, rel_path, require
+from data_pipelines.sources import MeshSource, given, has, open_source, rel_path, require
 from data_pipelines.splits import NOTES, make_splits, subsample_splits
 
 CHUNK_BYTES = 64 << 20
@@ -168,16 +168,6 @@ def prepare(cfg) -> Path:
     return out
 
 
-def _given(ds, key: str):
-    """``dataset.<key>`` when it names something (not unset, ``???`` or null), else None."""
-    from omegaconf import OmegaConf
-
-    if not has(ds, key) or (OmegaConf.is_config(ds) and OmegaConf.is_missing(ds, key)):
-        return None
-    value = ds.get(key)
-    return None if value is None or str(value) in ("", "???") else value
-
-
 def check_source_matches(prepared, ds, prepared_dir: Path, hint: str) -> None:
     """Refuse a run whose raw data (``dataset.root``, ``files``, ``template``, ``labels``) no longer
     gives ``prepared`` — another download, subset or labels file under a path the config names.
@@ -191,23 +181,23 @@ def check_source_matches(prepared, ds, prepared_dir: Path, hint: str) -> None:
     from omegaconf import OmegaConf
 
     manifest = prepared.manifest or {}
-    if str(ds.get("source")) == "synthetic" or _given(ds, "root") is None or "splits" not in manifest:
+    if str(ds.get("source")) == "synthetic" or given(ds, "root") is None or "splits" not in manifest:
         return
     built = manifest.get("dataset") or {}
-    labels_given = _given(ds, "labels") is not None
+    labels_given = given(ds, "labels") is not None
     # a template given at prepare time and not now: the source's default template is not the one compared
-    template_checked = _given(ds, "template") is not None or not built.get("template")
+    template_checked = given(ds, "template") is not None or not built.get("template")
     probe = OmegaConf.create(OmegaConf.to_container(ds, resolve=True, throw_on_missing=False))
     if not labels_given:
         probe.labels = None
     where = f"{Path(prepared_dir) / MANIFEST}"
 
     def refuse(key: str, what: str) -> None:
-        raise UserError(f"{key}={_given(ds, key.split('.', 1)[1])}: not the data {prepared_dir} was prepared from "
+        raise UserError(f"{key}={given(ds, key.split('.', 1)[1])}: not the data {prepared_dir} was prepared from "
                         f"({what}; recorded in {where}); {hint} into another paths.data, or point {key} at "
                         "the data it was prepared from")
 
-    if has(ds, "files") and "files" in built and list(built["files"] or []) != list(_given(ds, "files") or []):
+    if has(ds, "files") and "files" in built and list(built["files"] or []) != list(given(ds, "files") or []):
         refuse("dataset.files", f"prepared from {list(built['files'] or [])}")
     source = open_source(probe)
     try:
@@ -222,7 +212,7 @@ def check_source_matches(prepared, ds, prepared_dir: Path, hint: str) -> None:
                 if idx >= len(source) or source.ids[idx] != sid:
                     got = source.ids[idx] if idx < len(source) else "nothing"
                     refuse("dataset.root", f"source mesh {idx} is {got!r}, prepared as {sid!r}")
-        key = "dataset.template" if _given(ds, "template") is not None else "dataset.root"
+        key = "dataset.template" if given(ds, "template") is not None else "dataset.root"
         if template_checked and source.template_V.shape != prepared.template_V.shape or source.F.shape != prepared.F.shape:
             refuse(key, f"template ({source.template_note}) of {source.n_vertices} vertices / {len(source.F)} faces, "
                    f"the prepared template.ply's {len(prepared.template_V)} / {len(prepared.F)}")

@@ -325,7 +325,7 @@ def fake_pipeline(tmp_path_factory):
                 "benchmarks/stages/python", "benchmarks/stages/dvc", "benchmarks/stages/queue.py",
                 "benchmarks/comparisons.py", "benchmarks/claims.py", "benchmarks/curves.py", "benchmarks/plots_compare.py",
                 "data_pipelines/__init__.py", "data_pipelines/errors.py", "data_pipelines/mesh_io.py",
-                "data_pipelines/sampling.py"):
+                "data_pipelines/sampling.py", "data_pipelines/sources/__init__.py"):
         src, dst = REPO / rel, root / rel
         dst.parent.mkdir(parents=True, exist_ok=True)
         (shutil.copytree if src.is_dir() else shutil.copy2)(src, dst)

@@ -57,12 +57,13 @@ import yaml
 
 from benchmarks import layout
 from data_pipelines.errors import UserError, report_user_errors
+from data_pipelines.sources import ORIGIN_KEYS
 
 REPO = Path(__file__).resolve().parents[2]
 CONF = REPO / "conf"
 MATRIX_GROUPS = ("dataset", "method", "task")
 # where one dataset's downloads are: passed only to the matrix items of the dataset params.yaml chooses
-ORIGIN_KEYS = ("dataset.root", "dataset.files", "dataset.template", "dataset.labels", "dataset.part_names")
+DOWNLOAD_KEYS = tuple(f"dataset.{k}" for k in (*ORIGIN_KEYS, "part_names"))
 STAGES = ("prepare", "parameterize", "hierarchy", "count_params", "train")
 DVC_YAML = REPO / "dvc.yaml"
 
@@ -309,7 +310,7 @@ def item_overrides(item: Mapping[str, str], params: Mapping[str, Any]) -> tuple[
     for key, value in {**changed, **own}.items():
         if key.startswith("downloads."):
             continue                  # not a run setting: passed as the matching item's dataset.* above
-        if key in ORIGIN_KEYS and key not in own and dataset != choices.get("dataset"):
+        if key in DOWNLOAD_KEYS and key not in own and dataset != choices.get("dataset"):
             elsewhere.append(key)     # another dataset's downloads: never this item's
         elif key in keys0:
             passed.append(f"{key}={format_value(value)}")

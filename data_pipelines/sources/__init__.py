@@ -100,6 +100,21 @@ def require(ds, key: str):
     return value
 
 
+#: ``dataset.*`` keys that say where the raw data lies, not what it is: moving the downloads changes
+#: none of them meaningfully (the content is compared by data_pipelines.prepare.check_source_matches)
+ORIGIN_KEYS = ("root", "files", "template", "labels")
+
+
+def given(ds, key: str):
+    """``ds[key]`` when it names something (not unset, ``???`` or null/empty), else None."""
+    from omegaconf import OmegaConf
+
+    if not has(ds, key) or (OmegaConf.is_config(ds) and OmegaConf.is_missing(ds, key)):
+        return None
+    value = ds.get(key)
+    return None if value is None or str(value) in ("", "???") else value
+
+
 def has(ds, key: str) -> bool:
     """Whether the config node has option ``key`` (also when its value is the mandatory ``???``)."""
     try:
