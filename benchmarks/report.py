@@ -757,11 +757,9 @@ def data_sentence(datasets: Sequence[str] = ()) -> str:
     or the datasets found, saying which of them are the paper's own."""
     if all(d in paper.PAPER_DATASET for d in datasets):
         return PROCEDURAL_SENTENCE
-    named = []
-    for d in datasets:
-        rel = paper.dataset_relation(d)
-        named.append(f"{d} (the paper's {paper.REAL_DATASET[d]}: our split, profile and hardware)" if d in paper.REAL_DATASET
-                     else f"{d} (procedural, stands in for {paper.PAPER_DATASET[d]})" if rel else f"{d} (no paper counterpart)")
+    named = [f"{d} (the paper's {paper.REAL_DATASET[d]}: our split, profile and hardware)" if d in paper.REAL_DATASET
+             else f"{d} (procedural, stands in for {paper.PAPER_DATASET[d]})" if d in paper.PAPER_DATASET
+             else f"{d} (no paper counterpart)" for d in datasets]
     return (f"Our numbers are on {', '.join(named)}; the paper's numbers (columns `paper_*`) are on the real "
             f"datasets and its hardware ({paper.HARDWARE}): errors compare on the same dataset and profile, times "
             "only as ratios. Errors are in millimetres, times in seconds.")

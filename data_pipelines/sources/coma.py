@@ -21,6 +21,7 @@ import numpy as np
 from data_pipelines import mesh_io
 from data_pipelines.errors import UserError
 from data_pipelines.sources import MeshSource, existing_dir, frames_within_sequences, load_labels, rel_path, require, has
+
 _FRAME = re.compile(r"^(?P<stem>.+)\.(?P<frame>\d+)\.ply$")
 
 
