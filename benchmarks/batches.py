@@ -1,8 +1,11 @@
 """Batch construction shared by training and evaluation (docs/contracts.md, "methods").
 
-A batch is ``{"x": (B,V,3) float32}`` in model space (normalised when ``task.normalize``); the
-super-resolution task adds ``"sr"`` (an ``SRSample`` whose fields are tensors) and ``"points_xyz"``
-(B,S,3) input coordinates in model space (with ``task.noise`` σ mm added in metres first).
+A batch (``Batch``, a dict) is ``{"x": (B,V,3) float32}`` in model space (normalised when
+``task.normalize``). The super-resolution task gives the method ``"sr"`` (an ``SRSample`` whose
+fields are tensors) and ``"points_xyz"`` (B,S,3) input coordinates in model space (with
+``task.noise`` σ mm added in metres first) and **no** ``"x"``: the full mesh is its target, so a
+super-resolution method never sees what it is scored against (reading ``batch["x"]`` there is one
+clear error). The training target travels beside the dict, as ``Batch.target``.
 """
 from __future__ import annotations
 
@@ -13,6 +16,7 @@ import torch
 from omegaconf import DictConfig
 
 from benchmarks.rundata import RunData
+from data_pipelines.errors import UserError
 
 
 def is_sr(cfg: DictConfig) -> bool:
@@ -24,6 +28,27 @@ def actual_points(nominal: int, data: RunData) -> int:
     from data_pipelines.sampling import scaled_points
 
     return scaled_points(int(nominal), data.n_vertices, int(data.nominal_vertices))
+
+
+class Batch(dict):
+    """A method's input (a dict) and, beside it, ``target`` (B,V,3): the full mesh in model space.
+
+    Reconstruction: ``batch["x"] is batch.target``. Super-resolution: no ``"x"`` key; asking for it
+    raises one ``UserError`` saying what the method may read."""
+
+    target: torch.Tensor
+
+    def __missing__(self, key):
+        if key == "x" and "sr" in self:
+            raise UserError("super-resolution: the method read batch['x'], the full mesh it is scored against; "
+                            "it is withheld: read the sparse input batch['points_xyz'] (B,S,3) and batch['sr']")
+        raise KeyError(key)
+
+
+def target_of(batch: dict) -> torch.Tensor:
+    """The training target of ``batch`` (``Batch.target``; a plain dict: its ``"x"``)."""
+    target = getattr(batch, "target", None)
+    return batch["x"] if target is None else target
 
 
 class BatchMaker:
@@ -59,13 +84,16 @@ class BatchMaker:
 
     # batches --------------------------------------------------------------------------------
     def make(self, x_m: np.ndarray, rng: np.random.Generator | None = None, n_points: int | None = None,
-             inputs: "tuple[Any, np.ndarray | None] | None" = None) -> dict[str, Any]:
+             inputs: "tuple[Any, np.ndarray | None] | None" = None) -> Batch:
         """``x_m`` (B,V,3) metres → batch dict (SR needs ``rng`` and the actual ``n_points``, or
         ``inputs`` = (SRSample, noise (B,S,3) metres or None) drawn beforehand, see ``paired_inputs``)."""
         xm = torch.as_tensor(np.asarray(x_m, dtype=np.float32), device=self.device)
         # "normalized": the model space of this batch (task.normalize), for methods that convert to metres (BCI)
-        batch: dict[str, Any] = {"x": self.to_model(xm), "normalized": self.normalize}
-        if self.sr:
+        batch = Batch(normalized=self.normalize)
+        batch.target = self.to_model(xm)
+        if not self.sr:
+            batch["x"] = batch.target
+        else:
             if inputs is not None:
                 s, noise = inputs
             else:

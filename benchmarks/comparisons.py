@@ -48,6 +48,10 @@ PAIRS: tuple[tuple[str, str, str, str], ...] = (
     (SUPER_RESOLUTION, "l2_mm", "sis_local", "sis_wo_fusion_matched"),   # budget-matched ablation, if run
 )
 
+#: A method of none of these pairs (a user's own) is compared with the paper's method of its task.
+PAPER_METHOD = {RECONSTRUCTION: "sis", SUPER_RESOLUTION: "sis_local"}
+METRICS = {RECONSTRUCTION: ("l2_mm", "time_s"), SUPER_RESOLUTION: ("l2_mm",)}
+
 COLUMNS = ["dataset", "task", "metric", "points", "a", "b", "n_meshes", "n_seeds", "n_subsets",
            "a_mean", "b_mean", "mean_diff", "ci_low", "ci_high", "seed_ci95", "rel_diff", "verdict",
            "a_decoder_params", "b_decoder_params", "a_converged", "b_converged", "profile", "size",
@@ -64,6 +68,7 @@ class CompareConfig:
     level: float = 0.95
     on_par_rel: float = 0.05
     min_seeds: int = 2
+    extra_pairs: tuple[tuple[str, str, str, str], ...] = ()   # (task, metric, a, b) beside ``PAIRS``
 
     @classmethod
     def from_mapping(cls, d: Mapping[str, Any] | None, where: str = "compare") -> "CompareConfig":
@@ -71,10 +76,42 @@ class CompareConfig:
         unknown = sorted(set(d) - set(cls.__dataclass_fields__))
         if unknown:
             raise UserError(f"{where}: unknown field(s) {', '.join(unknown)}")
-        cfg = cls(**{k: type(getattr(cls, k))(v) for k, v in d.items()})
+        extra = _extra_pairs(d.pop("extra_pairs", None) or (), f"{where}.extra_pairs")
+        cfg = cls(**{k: type(getattr(cls, k))(v) for k, v in d.items()}, extra_pairs=extra)
         if cfg.bootstrap < 100 or not 0 < cfg.level < 1 or cfg.on_par_rel < 0 or cfg.min_seeds < 1:
             raise UserError(f"{where}: needs bootstrap ≥ 100, 0 < level < 1, on_par_rel ≥ 0, min_seeds ≥ 1 (got {cfg})")
         return cfg
+
+
+def _extra_pairs(items: Any, where: str) -> tuple[tuple[str, str, str, str], ...]:
+    """``[[task, metric, a, b], ...]`` checked: known task, a metric of that task, two methods."""
+    if not isinstance(items, (list, tuple)):
+        raise UserError(f"{where}: expected a list of [task, metric, method A, method B], got {items!r}")
+    out = []
+    for i, it in enumerate(items):
+        if not (isinstance(it, (list, tuple)) and len(it) == 4 and all(isinstance(x, str) and x for x in it)):
+            raise UserError(f"{where}[{i}]: expected [task, metric, method A, method B] (four names), got {it!r}")
+        task, metric, a, b = it
+        if task not in METRICS:
+            raise UserError(f"{where}[{i}]: task {task!r} is not one of {', '.join(METRICS)}")
+        if metric not in METRICS[task]:
+            raise UserError(f"{where}[{i}]: metric {metric!r} is not one of {task}'s: {', '.join(METRICS[task])}")
+        if a == b:
+            raise UserError(f"{where}[{i}]: compares {a!r} with itself")
+        out.append((task, metric, a, b))
+    return tuple(out)
+
+
+def pairs_for(records: Iterable["PairedRun"], cfg: "CompareConfig") -> list[tuple[str, str, str, str]]:
+    """The paper's ``PAIRS``; then every other method found (a user's own) against the paper's method
+    of its task (``PAPER_METHOD``, each metric of ``METRICS``); then ``cfg.extra_pairs`` — each once."""
+    known = {m for _, _, a, b in PAIRS for m in (a, b)}
+    pairs = list(PAIRS)
+    for r in records:
+        if r.method not in known and r.task in PAPER_METHOD:
+            pairs += [(r.task, metric, r.method, PAPER_METHOD[r.task]) for metric in METRICS[r.task]]
+    pairs += list(cfg.extra_pairs)
+    return list(dict.fromkeys(pairs))
 
 
 # --------------------------------------------------------------------------------------------
@@ -309,8 +346,12 @@ def _row(a: PairedRun, b: PairedRun, metric: str, points: str | None, **stats: A
 
 
 def comparisons_frame(records: Iterable[PairedRun], cfg: CompareConfig = CompareConfig(),
-                      pairs: Sequence[tuple[str, str, str, str]] = PAIRS) -> pd.DataFrame:
-    """Every pair of ``pairs`` whose two runs are among ``records``, per dataset (and point count)."""
+                      pairs: Sequence[tuple[str, str, str, str]] | None = None) -> pd.DataFrame:
+    """Every pair of ``pairs`` (default: ``pairs_for(records, cfg)``) whose two runs are among
+    ``records``, per dataset (and point count)."""
+    records = list(records)
+    if pairs is None:
+        pairs = pairs_for(records, cfg)
     by_key = {}
     for r in records:
         by_key[(r.task, r.dataset, r.method)] = r

@@ -25,6 +25,7 @@ from tqdm import tqdm
 
 from benchmarks import metrics as M
 from benchmarks.batches import BatchMaker, actual_points, is_sr, paired_inputs
+from benchmarks.fastpath import check_prediction
 from benchmarks.rundata import RunData, build_context, load_run_data
 from benchmarks.runtime import (
     config_diff,
@@ -210,8 +211,21 @@ def predict(model, bm: BatchMaker, X, cfg: DictConfig, n_points: int | None, des
                         cache[key] = inputs
             b = bm.make(np.asarray(X[idx]), None, n_points, inputs=inputs)
             batches.append(b)
-            preds.append(bm.to_metres(model(b)).double().cpu().numpy())
+            y = model(b)
+            check_prediction(model, y, (len(idx), bm.data.n_vertices, 3), "forward(batch)")
+            check_finite(model, y, split, idx)
+            preds.append(bm.to_metres(y).double().cpu().numpy())
     return np.concatenate(preds), batches
+
+
+def check_finite(model, y: torch.Tensor, split: str, rows: np.ndarray) -> None:
+    """A prediction with NaN or Inf would make every error of the run NaN: refuse it, naming the mesh."""
+    ok = torch.isfinite(y).flatten(1).all(dim=1)
+    if not bool(ok.all()):
+        bad = int(np.asarray(rows)[int((~ok).nonzero()[0, 0])])
+        name = getattr(model, "method_name", type(model).__name__)
+        raise UserError(f"method {name}: its prediction of {split} mesh {bad} contains NaN or Inf "
+                        f"({int((~ok).sum())} of {len(ok)} meshes in that batch); no metrics were written")
 
 
 def score(model, bm: BatchMaker, X, cfg: DictConfig, n_nominal: int | None, desc: str, progress=False,
@@ -278,6 +292,8 @@ def _decode_dense(model, bm: BatchMaker, data: RunData, cfg: DictConfig, X, sel,
                 np_s = type(s)(*(np.asarray(getattr(s, f).cpu()) for f in ("sample_ids", "part_offsets", "tri", "bary", "query_ids")))
                 qb["sr"] = bm.sampler.locate_queries(np_s, q["part"], q["sphere"]).to_torch(dev)
             y = model.decode(model.encode(batch), qb)
+            check_prediction(model, y, (len(idx), len(q["face_ids"]), 3), "decode(code, query) of the dense query")
+            check_finite(model, y, "test (dense query)", sel[idx])
             if bm.normalize:
                 y = y * std_q + mean_q
             outs.append(y.double().cpu().numpy())

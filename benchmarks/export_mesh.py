@@ -118,7 +118,8 @@ def export_dense_mesh(cfg, level: int, out: str | Path, mesh: int = 0, split: st
 
 
 def run_config(run_dir: Path):
-    """The config of the run in ``run_dir``: its saved Hydra overrides, ``out_dir`` = the folder."""
+    """The config of the run in ``run_dir``: its saved Hydra overrides (and ``hydra.searchpath``, where
+    the run was given one), ``out_dir`` = the folder."""
     from omegaconf import OmegaConf
 
     from benchmarks.perf import compose
@@ -128,6 +129,11 @@ def run_config(run_dir: Path):
         raise UserError(f"{run_dir}: not a run folder (no .hydra/overrides.yaml); pass the hydra.run.dir of a "
                         "finished `python -m benchmarks.train` run")
     overrides = [str(o) for o in OmegaConf.load(ov_path) if not str(o).lstrip("+~").startswith(("hydra.", "out_dir"))]
+    # a method config found through hydra.searchpath (a user's own method) needs that search path again
+    hydra_yaml = run_dir / ".hydra" / "hydra.yaml"
+    if hydra_yaml.is_file():
+        given = OmegaConf.select(OmegaConf.load(hydra_yaml), "hydra.overrides.hydra", default=None) or []
+        overrides += [str(o) for o in given if str(o).lstrip("+").startswith("hydra.searchpath")]
     return compose(overrides + [f"out_dir={run_dir}"])
 
 

@@ -23,6 +23,7 @@ from typing import Any, Callable
 
 import torch
 
+from benchmarks.batches import target_of
 from data_pipelines.errors import UserError
 
 PRECISIONS = ("fp32", "bf16", "auto")
@@ -51,5 +52,17 @@ def forward_loss(model: torch.nn.Module, batch: dict[str, Any], loss_fn: Callabl
     """(prediction float32, loss) of one batch: the forward under ``autocast(precision)``, the loss in fp32."""
     with autocast(precision, device):
         pred = model(batch)
+    target = target_of(batch)
+    check_prediction(model, pred, tuple(target.shape), "forward(batch)")
     pred = pred.float()
-    return pred, loss_fn(pred, batch["x"])
+    return pred, loss_fn(pred, target)
+
+
+def check_prediction(model: torch.nn.Module, pred: Any, expected: tuple[int, ...], call: str) -> None:
+    """One clear error when a method's output is not a tensor of the ``expected`` shape."""
+    name = getattr(model, "method_name", type(model).__name__)
+    if not isinstance(pred, torch.Tensor):
+        raise UserError(f"method {name}: {call} returned {type(pred).__name__}, expected a tensor of shape {expected}")
+    if tuple(pred.shape) != tuple(expected):
+        raise UserError(f"method {name}: {call} returned shape {tuple(pred.shape)}, expected {tuple(expected)} "
+                        "(meshes, points, xyz)")

@@ -175,7 +175,9 @@ def query_points(model, batch: dict) -> int:
     """Decoded points per sample (template vertices; SR: the queries)."""
     if "sr" in batch:
         return int(batch["sr"].query_ids.shape[0])
-    return int(batch["x"].shape[1])
+    from benchmarks.batches import target_of
+
+    return int(target_of(batch).shape[1])
 
 
 def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps: int = 2,
@@ -228,7 +230,7 @@ def measure_method(method: str, data, cfg, *, batch_size: int = 64, train_steps:
     # matmul FLOPs actually executed per sample (forward + backward), counted on a small batch
     model.train()
     flops = count_matmul_flops(lambda: step(small, "fp32"))
-    out["matmul_gflop_per_sample"] = flops / small["x"].shape[0] / 1e9
+    out["matmul_gflop_per_sample"] = flops / len(small.target) / 1e9
     model.train()
     model.zero_grad(set_to_none=True)
     for p in precisions:
@@ -421,7 +423,7 @@ def loader_child(npy: str, batch_size: int = 64, max_batches: int | None = None,
     for s in range(steps):
         idx = perm[s * batch_size:(s + 1) * batch_size]
         b = bm.make(np.asarray(X[idx]))
-        check += float(b["x"][0, 0, 0])
+        check += float(b.target[0, 0, 0])
     dt = time.perf_counter() - t0
     peak = _peak_rss()
     return {"batches": steps, "seconds": dt, "batches_per_s": steps / dt, "peak_rss_bytes": int(peak),

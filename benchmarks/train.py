@@ -128,6 +128,16 @@ def _remove_run_dir(out: Path) -> None:
             log.removeHandler(h)
             h.close()
     shutil.rmtree(out, ignore_errors=True)
+    # and the folders made for it that are now empty (runs/<profile>/<dataset>/<task>/<method>/), up to the cwd
+    parent, stop = out.resolve().parent, Path.cwd().resolve()
+    for _ in range(4):
+        if parent == stop or stop not in parent.parents or not parent.is_dir() or any(parent.iterdir()):
+            break
+        try:
+            parent.rmdir()
+        except OSError:      # a parallel seed made its folder there meanwhile
+            break
+        parent = parent.parent
 
 
 def _check_run_dir(out: Path, cfg: DictConfig) -> None:
@@ -142,6 +152,13 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
             raise UserError(f"{run_json}: unreadable; remove the folder or choose another hydra.run.dir") from None
         if prev.get("fingerprint") != fingerprint(cfg):
             diff = config_diff(prev.get("config", {}), config_for_fingerprint(cfg))
+            if prev.get("status") == "failed":
+                # a failed run holds nothing to resume or report: the new config replaces it (train.log stays)
+                log.warning("%s held a failed run of a different config (%s; it failed with %s): replacing it",
+                            out, "; ".join(d.replace("(checkpoint)", "(before)") for d in diff[:8]),
+                            prev.get("error", "an error"))
+                _clear_failed_run(out)
+                return
             raise UserError(
                 f"{out}: holds a {prev.get('status', 'previous')} run of a different config "
                 f"({'; '.join(d.replace('(checkpoint)', '(folder)') for d in diff[:8])}); "
@@ -161,6 +178,19 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
                             out, settings)
 
 
+def _clear_failed_run(out: Path) -> None:
+    """Everything of a failed run but its train.log (the new run's log goes on below it)."""
+    import shutil
+
+    for p in out.iterdir():
+        if p.name == "train.log":
+            continue
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
 def _finished_epochs(out: Path) -> int | None:
     """Epochs a finished run in ``out`` trained (its metrics.json), None when it does not say."""
     import json
@@ -176,9 +206,14 @@ def _eval_config(cfg: DictConfig) -> dict:
     return OmegaConf.to_container(cfg.eval, resolve=True) if "eval" in cfg else {}
 
 
-def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData) -> None:
-    save_json(out / "run.json", {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
-                                 "data": data_identity(data), "eval": _eval_config(cfg)})
+def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData, error: str | None = None) -> None:
+    """run.json: the run's fingerprint and ``status`` — running (or killed: resumable), finished, or
+    failed (``error`` says why; a run of another config may replace it, see ``_check_run_dir``)."""
+    rec = {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
+           "data": data_identity(data), "eval": _eval_config(cfg)}
+    if error is not None:
+        rec["error"] = error.splitlines()[0][:500] if error else error
+    save_json(out / "run.json", rec)
 
 
 # ------------------------------------------------------------------------------- training
@@ -203,6 +238,14 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
         if fresh:      # refused before anything was trained: leave no run-like folder behind
             _remove_run_dir(out)
         raise
+    try:
+        return _train_and_evaluate(model, data, cfg, device, ctx, out, evaluate)
+    except Exception as exc:   # not KeyboardInterrupt: an interrupted run stays 'running', to be resumed
+        _write_run_json(out, cfg, "failed", data, error=f"{type(exc).__name__}: {exc}")
+        raise
+
+
+def _train_and_evaluate(model, data: RunData, cfg: DictConfig, device, ctx, out: Path, evaluate: bool) -> dict:
     if not is_trainable(model):
         if not evaluate:
             return {"trained_epochs": 0}

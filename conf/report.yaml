@@ -7,3 +7,7 @@ compare:
   level: 0.95         # confidence level of every interval
   on_par_rel: 0.05    # "on par" (claim C3): |paired diff| within this fraction of the pair's mean L2, and not significant
   min_seeds: 2        # a claim needs this many seeds, else "inconclusive: single seed"
+  # Comparisons beside the paper's: [task, metric, method A, method B] (metric: l2_mm; time_s for
+  # reconstruction), e.g. [[reconstruction, l2_mm, mine, lsa_small]]. A method of none of the paper's
+  # pairs is compared with SIS (reconstruction) or SIS local (super-resolution) without being listed.
+  extra_pairs: []

@@ -270,3 +270,23 @@ def test_converged_rule():
     assert converged([10] * 8 + [9.9, 9.0], window=0.2) is False     # window = last 2 epochs
     assert converged([10] * 8 + [9.9, 9.0], window=0.1) is False
     assert converged([10] * 8 + [9.0, 9.9], window=0.1) is True      # the best was before the window
+
+
+def test_a_users_method_is_compared_with_the_papers_method_and_extra_pairs_are_read():
+    rng = np.random.default_rng(11)
+    v, w = errors(rng), errors(rng, base=7.0)
+    sis, mine = rec("sis_local", [sr_metrics({p: v for p in K.SR_POINTS})]), rec("mine", [sr_metrics({p: w for p in K.SR_POINTS})])
+    bci = rec("bci", [sr_metrics({p: v + 1 for p in K.SR_POINTS})])
+    df = K.comparisons_frame([sis, mine, bci], CFG)
+    auto = df[df["a"] == "mine"]
+    assert set(auto["b"]) == {"sis_local"} and len(auto) == len(K.SR_POINTS) and set(auto["verdict"]) == {K.B_BETTER}
+    cfg = K.CompareConfig.from_mapping({"bootstrap": 2000, "extra_pairs": [["super_resolution", "l2_mm", "mine", "bci"]]})
+    df2 = K.comparisons_frame([sis, mine, bci], cfg)
+    assert set(df2[df2["a"] == "mine"]["b"]) == {"sis_local", "bci"}
+    assert C.claims_frame(df2, cfg).set_index("claim").loc["C6", "statistics"] == C.claims_frame(df, CFG).set_index("claim").loc["C6", "statistics"]
+    for bad, match in ((["reconstruction", "l2_mm", "mine"], r"extra_pairs\[0\]: expected \[task, metric"),
+                       (["recon", "l2_mm", "mine", "sis"], "task 'recon' is not one of"),
+                       (["super_resolution", "time_s", "mine", "bci"], "metric 'time_s' is not one of super_resolution's"),
+                       (["reconstruction", "l2_mm", "sis", "sis"], "with itself")):
+        with pytest.raises(UserError, match=match):
+            K.CompareConfig.from_mapping({"extra_pairs": [bad]})

@@ -113,7 +113,7 @@ def test_forward_and_gradients_match_the_cpu(data, method, task):
     losses = []
     for m, b, dev in ((model, b_cpu, CPU), (acc, b_acc, ACCEL)):
         m.zero_grad(set_to_none=True)
-        loss = make_loss(cfg, data, dev)(m(b), b["x"])
+        loss = make_loss(cfg, data, dev)(m(b), b.target)
         loss.backward()
         losses.append(loss.item())
     assert losses[1] == pytest.approx(losses[0], rel=1e-4)
@@ -154,7 +154,7 @@ def test_point_location_tensors_live_on_the_device(data):
         a, b = getattr(sr_cpu, k), getattr(sr_acc, k)
         assert b.device.type == ACCEL.type, k
         assert a.dtype == b.dtype and torch.equal(a, b.cpu()), k
-    assert _on(b_acc["points_xyz"], ACCEL) and _on(b_acc["x"], ACCEL)
+    assert _on(b_acc["points_xyz"], ACCEL) and _on(b_acc.target, ACCEL)
 
 
 @pytest.mark.parametrize("method,task", [("sis", "reconstruction"), ("tdeform", "reconstruction"),

@@ -164,3 +164,21 @@ def test_export_super_resolution_method(tmp_path, data):
     V, F = read_mesh(tmp_path / "l1.ply")
     assert len(F) == 4 * len(data.F) and len(V) == r["points"] and np.isfinite(V).all()
     assert np.abs(V).max() < 10 * np.abs(data.template_V).max()
+
+
+def test_export_reads_a_run_of_a_method_found_through_hydra_searchpath(tmp_path):
+    """A user's method config lies outside conf/ (hydra.searchpath): the exporter composes it again."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.export_mesh import run_config
+
+    (tmp_path / "conf" / "method").mkdir(parents=True)
+    (tmp_path / "conf" / "method" / "mine.yaml").write_text("_target_: mypkg.Mine\nname: mine\n")
+    run = tmp_path / "run"
+    (run / ".hydra").mkdir(parents=True)
+    OmegaConf.save(OmegaConf.create(["method=mine", "profile=test"]), run / ".hydra" / "overrides.yaml")
+    OmegaConf.save(OmegaConf.create({"hydra": {"overrides": {"hydra": [f"hydra.searchpath=[file://{tmp_path / 'conf'}]"],
+                                                             "task": ["method=mine", "profile=test"]}}}),
+                   run / ".hydra" / "hydra.yaml")
+    cfg = run_config(run)
+    assert cfg.method._target_ == "mypkg.Mine" and cfg.out_dir == str(run)

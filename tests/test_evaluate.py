@@ -129,3 +129,62 @@ def test_qualitative_npz_written_by_evaluate_model(tmp_path):
     assert np.allclose(q["pred"], pred, atol=1e-6) and int(q["points"]) == 1000
     err_mm = np.linalg.norm(q["pred"] - q["target"], axis=1) * 1000
     assert np.allclose(err_mm, np.sqrt(3), atol=1e-3)
+
+
+def test_super_resolution_methods_never_see_the_full_mesh(tmp_path, data):
+    """The SR batch holds the sparse input only; the full mesh (the target) is withheld."""
+    from benchmarks.batches import BatchMaker
+
+    cfg = compose_cfg(SR, out_dir=tmp_path)
+    bm = BatchMaker(data, cfg, torch.device("cpu"))
+    b = bm.make(np.asarray(data.splits["train"][:2]), np.random.default_rng(0), 17)
+    assert "x" not in b and b.get("x") is None and b.target.shape == (2, data.n_vertices, 3)
+    with pytest.raises(UserError, match=r"read batch\['x'\].*withheld.*points_xyz"):
+        b["x"]
+
+    class Peeking(Interp):
+        def forward(self, batch):
+            return batch["x"]
+
+    with pytest.raises(UserError, match="withheld"):
+        train(compose_cfg(SR, out_dir=tmp_path / "peek"), data=data, build_method=lambda cfg, d: Peeking())
+    rec = compose_cfg(BASE, out_dir=tmp_path)
+    r = BatchMaker(data, rec, torch.device("cpu")).make(np.asarray(data.splits["train"][:2]))
+    assert r["x"] is r.target
+
+
+class ShapeOrNan(nn.Module):
+    """Bad outputs a new method's author might produce (mode: shape | nan_eval | dense_shape)."""
+
+    def __init__(self, data, mode):
+        super().__init__()
+        self.mode, self.w = mode, nn.Parameter(torch.zeros(1))
+        self.continuous = mode == "dense_shape"
+        self.sphere = torch.as_tensor(data.sphere, dtype=torch.float32)
+
+    def encode(self, batch):
+        return batch["x"]
+
+    def decode(self, code, query=None):
+        y = code + self.w
+        if self.mode == "shape":
+            y = y[..., :1]
+        if self.mode == "nan_eval" and not torch.is_grad_enabled():
+            y = y * float("nan")
+        return y                      # dense_shape: ignores the query (template vertices only)
+
+    def forward(self, batch):
+        return self.decode(self.encode(batch))
+
+
+@pytest.mark.parametrize("mode,match", [
+    ("shape", r"method ShapeOrNan: forward\(batch\) returned shape \(\d+, \d+, 1\), expected \(\d+, \d+, 3\)"),
+    ("nan_eval", r"prediction of val mesh 0 contains NaN or Inf"),
+    ("dense_shape", r"decode\(code, query\) of the dense query returned shape \(\d+, 84, 3\), expected"),
+])
+def test_bad_method_outputs_are_one_clear_error_and_leave_a_failed_run(tmp_path, data, mode, match):
+    with pytest.raises(UserError, match=match):
+        train(compose_cfg(BASE, out_dir=tmp_path), data=data, build_method=lambda cfg, d: ShapeOrNan(d, mode))
+    assert not (tmp_path / "metrics.json").exists()
+    run = json.loads((tmp_path / "run.json").read_text())
+    assert run["status"] == "failed" and run["error"].startswith("UserError: method ShapeOrNan")

@@ -91,6 +91,12 @@ def test_user_method_plugs_in_by_target(mesh, tmp_path):
     assert m({"x": x}).shape == x.shape and m.decoder_parameters() == m.total_parameters() == ctx.n_vertices * 3
 
 
+class Raising(nn.Module):
+    def __init__(self, context):
+        super().__init__()
+        raise ValueError("bad width")
+
+
 def test_bad_configs_and_inputs(mesh):
     ctx, x, _ = mesh
     with pytest.raises(UserError, match="unknown method"):
@@ -101,6 +107,12 @@ def test_bad_configs_and_inputs(mesh):
         build_method(composed("method=lsa_small", "params.budget=1000").method, ctx)
     with pytest.raises(UserError, match="fourier_scale"):
         build_method(composed("method=sis", "method.fourier_scale=e").method, ctx)
+    # errors raised while building a method: the key it does not take, or the exception and its line
+    with pytest.raises(UserError, match=r"method\.hiden: not a parameter of .*ConstantMethod"):
+        build_method(OmegaConf.create({"_target_": f"{__name__}.ConstantMethod", "hiden": 3}), ctx)
+    with pytest.raises(UserError, match=r"building .*Raising.* failed: ValueError: bad width \(raised at "
+                                        r"test_methods_config.py:\d+, in __init__\)"):
+        build_method(OmegaConf.create({"_target_": f"{__name__}.Raising"}), ctx)
     m = build_method(composed("method=sis", "params.budget=16000").method, ctx)
     with pytest.raises(UserError, match="NaN"):
         m({"x": x * float("nan")})

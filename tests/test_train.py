@@ -139,6 +139,22 @@ def test_nan_loss_stops_with_a_clear_message_and_no_best(tmp_path, data):
     assert not (tmp_path / "metrics.json").exists()
 
 
+def test_failed_run_is_marked_and_replaced_by_another_config(tmp_path, data):
+    """A diverged run says so in run.json; a retry with another config replaces it (its log stays)."""
+    with pytest.raises(TrainingDiverged):
+        run(tmp_path, data, build=lambda cfg, d: NanMethod(d))
+    prev = json.loads((tmp_path / "run.json").read_text())
+    assert prev["status"] == "failed" and "loss is nan" in prev["error"]
+    m = run(tmp_path, data, ["train.lr=1e-4"])
+    assert m["epochs_trained"] == 3
+    assert json.loads((tmp_path / "run.json").read_text())["status"] == "finished"
+    log_text = (tmp_path / "train.log").read_text()
+    assert "loss is nan" in log_text and "held a failed run of a different config" in log_text
+    # a finished run of another config is still refused
+    with pytest.raises(UserError, match="holds a finished run of a different config"):
+        run(tmp_path, data, ["train.lr=1e-3"])
+
+
 class Untrained(nn.Module):
     """BCI-like: no parameters, nothing to train."""
 
