@@ -180,7 +180,18 @@ def labels(cfg: DictConfig, data: RunData) -> dict[str, Any]:
         "sphere_map": str(cfg.get("sphere_map", "auto") or "auto"),
         "data": "procedural" if data.synthetic else "real",
         "seed": int(cfg.seed),
+        **budget_labels(cfg),
     }
+
+
+def budget_labels(cfg: DictConfig) -> dict[str, Any]:
+    """The parameter budget every method of this run is held to (``params``; methods.budget):
+    ``budget_target`` (None where the dataset's family has no paper budget) and what it counts."""
+    from methods.budget import resolve_target
+
+    p = cfg.get("params") or {}
+    target = resolve_target(str(cfg.dataset.get("kind") or ""), p.get("budget"), float(p.get("budget_scale", 1.0) or 1.0))
+    return {"budget_target": target, "budget_count": str(p.get("count", "decoder"))}
 
 
 # ------------------------------------------------------------------------------- evaluation

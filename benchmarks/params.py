@@ -1,9 +1,10 @@
 """Parameter counts and budget-solved widths of every method for one dataset (SPEC §4.8).
 
-    python -m benchmarks.params dataset=synth_face dataset.size=small [params.budget=378000]
+    python -m benchmarks.params dataset=synth_face dataset.size=small [params.budget=378000] [method=<your method>]
 
 Prints a table to stderr and, as the last line of stdout, the path of a JSON file holding a list of
-objects, one per method (sis, sis_local, sis_wo_fusion, lsa_small, feastnet, tdeform, bci):
+objects, one per method (sis, sis_local, sis_wo_fusion, lsa_small, feastnet, tdeform, bci, and the
+``method=`` given on the command line where it is none of these — a user's own, held to the same budget):
 ``method, decoder_params, total_params, target`` (the solved-for count, in ``params.count`` units;
 null where no budget applies), ``continuous``, plus ``within_tolerance``, ``count`` and ``widths``.
 
@@ -87,7 +88,10 @@ def build_context(cfg: DictConfig):
 
 
 def method_config(cfg: DictConfig, method: str) -> DictConfig:
-    """cfg with ``method`` replaced by conf/method/<method>.yaml (interpolations resolve against cfg)."""
+    """cfg with ``method`` replaced by conf/method/<method>.yaml (interpolations resolve against cfg);
+    a method of none of those (a user's, ``method=<name>`` on the command line): cfg as composed."""
+    if method not in METHODS and str(cfg.method.get("name", "")) == method:
+        return cfg
     path = CONF / "method" / f"{method}.yaml"
     if not path.is_file():
         raise UserError(f"method: unknown method {method!r} (no {path.relative_to(CONF.parent)})")
@@ -108,6 +112,10 @@ def count_methods(cfg: DictConfig, ctx, methods=METHODS) -> list[dict]:
         target = getattr(model, "budget_target", None)
         if target is not None and kind == "total":
             target = target + (tot - dec)      # report the target in params.count units
+        if name not in METHODS and target is None and (dec or tot):
+            from benchmarks.evaluate import budget_labels
+
+            target = budget_labels(cfg)["budget_target"]   # a user's method: the budget it should meet
         counted = dec if kind == "decoder" else tot
         widths = {k: getattr(model, k) for k in ("depths", "widths", "channels", "depth", "width", "fusion",
                                                  "base") if hasattr(model, k)}
@@ -137,7 +145,9 @@ def table(rows: list[dict]) -> str:
 
 def run(cfg: DictConfig) -> Path:
     ctx = build_context(cfg)
-    rows = count_methods(cfg, ctx)
+    own = str(cfg.method.get("name", "")) if "method" in cfg else ""
+    # method=<a user's method> on the command line: counted too, beside the built-in ones
+    rows = count_methods(cfg, ctx, METHODS + ((own,) if own and own not in METHODS else ()))
     out_dir = Path(str(cfg.out_dir)) if cfg.get("out_dir") else cfg_params_dir(cfg)
     path = out_dir / "params.json"
     save_json(path, rows)

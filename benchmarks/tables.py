@@ -25,7 +25,7 @@ TABLE1_COLUMNS = [
     "dataset", "method", "continuous", "l2_mm", "time_s", "params",
     "paper_l2_mm", "paper_time_s", "paper_params",
     "l2_mm_ci95", "l2_mm_ci95_seeds", "n_seeds", "converged", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
-    "total_params", "n_test",
+    "total_params", "n_test", "budget_target", "budget_deviation_pct",
     "paper_dataset", "paper_continuous", "paper_hardware", "profile", "device", "status", "run_dir",
 ]
 SR_COLUMNS = ["dataset", "method", "points", "l2_mm", "l2_mm_ci95", "l2_mm_ci95_seeds", "n_seeds", "sr_repeats",
@@ -167,6 +167,7 @@ def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
                                                 m.get("dense_l2_mm") if m.get("dense_mode") == "upsampled" else None)),
             "total_params": _num(m.get("total_params")),
             "n_test": m.get("n_test", len(per_mesh) if per_mesh is not None else math.nan),
+            **budget_deviation(m),
             "paper_dataset": ref.dataset if ref else (paper.paper_dataset(run.dataset) or ""),
             "paper_continuous": ref.continuous if ref else None,
             "paper_hardware": paper.HARDWARE if ref else "",
@@ -291,6 +292,39 @@ def _count_phrase(values, noun: str) -> str:
     return f"{k} {noun}{'' if v == [1] else 's'}"
 
 
+def budget_deviation(m: Mapping[str, Any]) -> dict[str, float]:
+    """``budget_target`` of a run and its count's deviation from it in % (NaN: no target recorded,
+    or nothing learned — BCI)."""
+    target = _num(m.get("budget_target"))
+    key = "total_params" if m.get("budget_count") == "total" else "decoder_params"
+    counted = _num(m.get(key))
+    dev = 100.0 * (counted - target) / target if target > 0 and counted > 0 else math.nan
+    return {"budget_target": target, "budget_deviation_pct": dev}
+
+
+def off_budget(row: Any) -> bool:
+    """A learned method whose parameter count misses its run's budget by more than the solver's tolerance."""
+    from methods.budget import TOLERANCE
+
+    dev = getattr(row, "budget_deviation_pct", math.nan)
+    return bool(np.isfinite(dev) and abs(dev) > 100.0 * TOLERANCE)
+
+
+def off_budget_sentence(df: pd.DataFrame) -> str:
+    """'**Off the parameter budget (‡):** …' for the rows ``off_budget`` flags (a user's own method)."""
+    from methods.budget import TOLERANCE
+
+    if df.empty or "budget_deviation_pct" not in df.columns:
+        return ""
+    rows = [r for r in df.itertuples() if off_budget(r)]
+    if not rows:
+        return ""
+    names = "; ".join(f"{paper.METHOD_LABELS.get(r.method, r.method)} on {r.dataset} ({r.budget_deviation_pct:+.1f} % "
+                      f"of {fmt_int(r.budget_target)})" for r in rows)
+    return (f"**Off the parameter budget (‡, beyond ±{100 * TOLERANCE:g} %):** {names} — not a matched-budget "
+            "comparison; size the method to `params` (README, \"Adding your own method\").\n")
+
+
 def not_converged_sentence(df: pd.DataFrame) -> str:
     """'**Still improving at their last epoch (†, not converged):** …' for the runs with converged false."""
     if df.empty or not {"converged", "dataset", "method"} <= set(df.columns):
@@ -390,6 +424,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         "upsampling of the method's own template-resolution output (the baseline every method gets).\n",
         f"**{_count_phrase(df['n_seeds'], 'seed')} per run.** Paired differences between methods: `comparisons.md`.\n",
         not_converged_sentence(df),
+        off_budget_sentence(df),
         paper_columns_sentence([ds for ds, _ in blocks]),
     ]
     tex = [
@@ -403,7 +438,8 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
         header = ["method", "arbitrary res.", "L2 (mm)", "± seeds", "dense L2 decoded (mm)", "dense L2 upsampled (mm)",
                   "time (s)", "params",
                   f"{ph} L2 (mm)", f"{ph} time (s)", f"{ph} params"]
-        rows = [[paper.METHOD_LABELS.get(r.method, r.method) + dagger(r.converged), fmt_number(r.continuous),
+        rows = [[paper.METHOD_LABELS.get(r.method, r.method) + dagger(r.converged) + (" ‡" if off_budget(r) else ""),
+                 fmt_number(r.continuous),
                  fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_seeds_ci(r.l2_mm_ci95_seeds, r.n_seeds),
                  fmt_number(r.dense_l2_mm) if r.dense_mode == "decoded" else "n/a",
                  "n/a" if r.status == "ok" and not r.dense_mode else fmt_number(r.dense_upsampled_l2_mm),

@@ -3,6 +3,7 @@ the ±1 % solver, impossible budgets, and the ``benchmarks.params`` entry point.
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -123,6 +124,17 @@ def test_params_entry_point(tmp_path):
                           "dataset.size=tiny", "params.budget=100", f"out_dir={tmp_path}", f"hydra.run.dir={tmp_path}",
                           f"paths.data={tmp_path / 'nodata'}"], cwd=REPO, capture_output=True, text=True, timeout=300)
     assert bad.returncode == 2 and "error: params.budget" in bad.stderr
+    # a user's method (hydra.searchpath): counted beside the built-in ones, against the same budget
+    (tmp_path / "conf" / "method").mkdir(parents=True)
+    (tmp_path / "conf" / "method" / "constant.yaml").write_text("_target_: test_methods_config.ConstantMethod\nname: constant\n")
+    own = subprocess.run([sys.executable, "-m", "benchmarks.params", "dataset=synth_face", "dataset.size=tiny",
+                          "params.budget=40000", "method=constant", f"hydra.searchpath=[file://{tmp_path / 'conf'}]",
+                          f"out_dir={tmp_path / 'own'}", f"hydra.run.dir={tmp_path / 'own'}", f"paths.data={tmp_path / 'nodata'}"],
+                         cwd=REPO, capture_output=True, text=True, timeout=300,
+                         env={**os.environ, "PYTHONPATH": str(REPO / "tests")})
+    assert own.returncode == 0, own.stderr
+    mine = json.loads(Path(own.stdout.strip().splitlines()[-1]).read_text())[-1]
+    assert mine["method"] == "constant" and mine["target"] == 40_000 and mine["within_tolerance"] is False
 
 
 def test_budget_matched_ablation_widths():

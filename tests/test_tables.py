@@ -129,6 +129,28 @@ def test_table1_on_the_papers_own_datasets(tmp_path):
     assert rep.readme_text(tmp_path, ["quick"], datasets=["synth_face"]).count(rep.PROCEDURAL_SENTENCE) == 1
 
 
+def test_table1_marks_a_method_off_its_parameter_budget(tmp_path):
+    """A user's method far from the run's budget gets ‡ and a sentence; on-budget, unrecorded and
+    parameter-free rows get neither."""
+    rng = np.random.default_rng(3)
+    mine = {**_metrics(rng, "mine"), "decoder_params": 3_900, "budget_target": 47_250, "budget_count": "decoder"}
+    sis = {**_metrics(rng, "sis"), "decoder_params": 46_861, "budget_target": 47_250, "budget_count": "decoder"}
+    tot = {**_metrics(rng, "tdeform"), "total_params": 47_300, "budget_target": 47_250, "budget_count": "total"}
+    bci = {**_metrics(rng, "bci"), "decoder_params": 0, "total_params": 0, "budget_target": 47_250}
+    old = _metrics(rng, "lsa_small")                  # a run from before budget_target was recorded
+    runs = [Run("reconstruction", "synth_face", m, f"runs/{m}", x)
+            for m, x in (("mine", mine), ("sis", sis), ("tdeform", tot), ("bci", bci), ("lsa_small", old))]
+    df = tables.table1_frame(runs).set_index("method")
+    assert df.loc["mine", "budget_deviation_pct"] == pytest.approx(100 * (3_900 - 47_250) / 47_250)
+    assert abs(df.loc["sis", "budget_deviation_pct"]) < 1 and abs(df.loc["tdeform", "budget_deviation_pct"]) < 1
+    assert math.isnan(df.loc["bci", "budget_deviation_pct"]) and math.isnan(df.loc["lsa_small", "budget_deviation_pct"])
+    tables.write_table1(df.reset_index(), tmp_path)
+    md = (tmp_path / "table1.md").read_text()
+    _check_markdown(md)
+    assert "**Off the parameter budget (‡, beyond ±1 %):** mine on synth_face (-91.7 % of 47,250)" in md
+    assert [line.split("|")[1].strip() for line in md.splitlines() if "‡" in line and line.startswith("|")] == ["mine ‡"]
+
+
 def test_paper_table_matches_spec():
     assert len(paper.TABLE1) == 8
     coma = {r.method: r for r in paper.TABLE1 if r.dataset == "COMA"}
