@@ -148,6 +148,14 @@ def check_hierarchy_matches(hier_dir: Path, checksum: str, V, F, prepared_dir: P
                         f"{_build_hint('hierarchy', cfg)}")
 
 
+def check_data_present(cfg: DictConfig) -> None:
+    """The prepared dataset, sphere map and hierarchy of ``cfg`` exist (else the ``UserError`` that
+    names the build command) — checked before a cluster sweep submits its jobs."""
+    _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)
+    _need_dir(cfg.paths.sphere, "sphere map", "parameterize", cfg)
+    _need_dir(cfg.paths.hierarchy, "mesh hierarchy", "hierarchy", cfg)
+
+
 def load_run_data(cfg: DictConfig) -> RunData:
     """Load the prepared dataset, sphere map and hierarchy named by ``cfg.paths``."""
     prepared_dir = _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)

@@ -260,7 +260,10 @@ def fmt_number(value: Any, decimals: int = 3) -> str:
     if isinstance(value, (int, np.integer)):
         return f"{int(value):,}"
     if isinstance(value, (float, np.floating)):
-        return f"{float(value):.{decimals}f}"
+        v = float(value)
+        if v and abs(v) < 0.5 * 10 ** -decimals:   # would print as 0.000: two significant digits instead
+            return f"{v:.2g}"
+        return f"{v:.{decimals}f}"
     return str(value)
 
 
@@ -779,6 +782,8 @@ def sweep_metric_columns(metrics: Mapping[str, Any] | None, status: str | None =
         if p in (m.get("l2_mm_by_points") or {}):
             row[f"l2_mm_{p}_points"] = sr_point_value(m, p)[0]
     row["l2_mm_ci95"] = ci95(m.get("l2_mm_per_mesh"))
+    row["l2_mm_ci95_seeds"] = seeds_ci(m)      # a multi-seed job (seeds=[…]): the t interval over its seeds
+    row["n_seeds"] = n_seeds(m)
     row["profile"] = profile_name(m)
     row["status"] = status or ("ok" if metrics is not None else MISSING)
     return row

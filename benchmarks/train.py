@@ -162,7 +162,7 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
             raise UserError(
                 f"{out}: holds a {prev.get('status', 'previous')} run of a different config "
                 f"({'; '.join(d.replace('(checkpoint)', '(folder)') for d in diff[:8])}); "
-                "choose another hydra.run.dir (or out_dir) or delete that folder"
+                "choose another hydra.run.dir (hydra.sweep.dir for a -m sweep; or out_dir) or delete that folder"
             )
         if prev.get("status") == "finished":
             changed = config_diff({"eval": prev.get("eval", {})}, {"eval": _eval_config(cfg)})
@@ -238,11 +238,23 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
         if fresh:      # refused before anything was trained: leave no run-like folder behind
             _remove_run_dir(out)
         raise
+    finished_before = _status(out) == "finished"
     try:
         return _train_and_evaluate(model, data, cfg, device, ctx, out, evaluate)
     except Exception as exc:   # not KeyboardInterrupt: an interrupted run stays 'running', to be resumed
-        _write_run_json(out, cfg, "failed", data, error=f"{type(exc).__name__}: {exc}")
+        if not finished_before:   # a finished run stays finished (its metrics hold) when a rerun fails
+            _write_run_json(out, cfg, "failed", data, error=f"{type(exc).__name__}: {exc}")
         raise
+
+
+def _status(out: Path) -> str | None:
+    """run.json's status in ``out`` (None: no readable run.json)."""
+    import json
+
+    try:
+        return json.loads((out / "run.json").read_text()).get("status")
+    except Exception:
+        return None
 
 
 def _train_and_evaluate(model, data: RunData, cfg: DictConfig, device, ctx, out: Path, evaluate: bool) -> dict:
@@ -273,7 +285,11 @@ def _train_and_evaluate(model, data: RunData, cfg: DictConfig, device, ctx, out:
             "train_s": info["train_s"],
         }
     else:
-        log.info("%s has no trainable parameters: evaluation only", type(model).__name__)
+        if getattr(model, "trainable", True) is False:
+            log.info("%s has no trainable parameters: evaluation only", type(model).__name__)
+        else:   # a method meant to learn whose weights are not nn.Parameters would be scored untrained
+            log.warning("%s has no trainable parameters (and does not declare trainable = False): evaluated "
+                        "untrained; wrap its weights in nn.Parameter if it should learn", type(model).__name__)
         extra = {"epochs_trained": 0, "converged": None, "train_s": 0.0}
     t0 = time.perf_counter()
     res, timing = evaluate_model(model, data, cfg, device, ctx, out=out)
@@ -495,6 +511,9 @@ def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None)
         with atomic_path(out / "qualitative.npz") as tmp:
             tmp.write_bytes(q.read_bytes())
     agg["seed"] = None
+    # the job's own .hydra/ (each seed has one too): a sweep's job folder says what it ran; written
+    # only now, after every seed's folder check, so another config's saved files are never overwritten
+    save_hydra_files(cfg, out)
     save_json(out / "metrics.json", agg)
     return agg
 
@@ -506,7 +525,9 @@ def _hydra_main(cfg: DictConfig) -> None:
 
 
 def main() -> None:
-    check_overrides("config")
+    from benchmarks.rundata import check_data_present
+
+    check_overrides("config", before_submit=check_data_present)
     sys.argv = [sys.argv[0]] + defer_hydra_output_subdir(sys.argv[1:])
     _hydra_main()
 

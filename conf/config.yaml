@@ -90,7 +90,7 @@ hydra:
     # benchmarks/layout.py: seed<k>/ for one seed; a multi-seed run (seeds=[…]) is the method folder itself
     dir: ${paths.runs}/${profile_name}/${dataset.name}-${dataset.size}/${task.name}/${hydra:runtime.choices.method}/${seed_folder:${seed},${seeds}}
   sweep:
-    dir: runs/sweeps/${hydra.job.config_name}
+    dir: ${paths.runs}/sweeps/${hydra.job.config_name}/${profile_name}
     subdir: ${hydra.job.num}
   job:
     chdir: false

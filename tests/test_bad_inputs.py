@@ -202,6 +202,16 @@ def case_train_on_other_coma(tmp):
     return call, _run_outputs(out)
 
 
+def case_experiment_sweep_mistyped(tmp):
+    from data_pipelines.cli import override_error
+
+    conf = tmp / "conf"
+    shutil.copytree(REPO / "conf", conf)
+    (conf / "experiment" / "typo.yaml").write_text(
+        "# @package _global_\nhydra:\n  sweeper:\n    params:\n      train.lrr: 1e-4,1e-3\n")
+    return (lambda: override_error("config", ["-m", "+experiment=typo"], conf)), []
+
+
 def case_override(tmp, *overrides):
     from data_pipelines.cli import override_error
 
@@ -414,6 +424,18 @@ CASES: dict[str, Case] = {
     "unknown_option": Case("any entry point (CLI)", "method=sys (no conf/method/sys.yaml)",
         lambda t: case_override(t, "method=sys"),
         r"method=sys: no method config named 'sys' \(did you mean sis\? available: bci, feastnet, .*, tdeform\)"),
+    "not_a_number": Case("any entry point (CLI)", "train.lr=abc (train.lr holds a number)",
+        lambda t: case_override(t, "train.lr=abc"), r"train\.lr=abc: train\.lr is a number \(its default: 0\.001\)"),
+    "swept_value_not_a_number": Case("any entry point (CLI)", "-m method.latent=32,big (one value of a sweep)",
+        lambda t: case_override(t, "-m", "method.latent=32,big"), r"method\.latent=big: method\.latent is a number \(its default: 64\)"),
+    "swept_mistyped_key": Case("any entry point (CLI)", "-m train.lrr=1e-3,1e-2 (a sweep over a key that does not exist)",
+        lambda t: case_override(t, "-m", "train.lrr=1e-3,1e-2"),
+        r"train\.lrr=1e-3,1e-2: 'train\.lrr' is not a config key \(did you mean train\.lr\?\)"),
+    "swept_key_of_one_method": Case("any entry point (CLI)", "-m method=sis,tdeform method.n_freqs=8 (TDeform has no n_freqs)",
+        lambda t: case_override(t, "-m", "method=sis,tdeform", "method.n_freqs=8"),
+        r"with method=tdeform: method\.n_freqs=8: 'method\.n_freqs' is not a config key"),
+    "experiment_sweep_mistyped": Case("any entry point (CLI)", "-m +experiment=… with a mistyped key in its sweeper.params",
+        case_experiment_sweep_mistyped, r"the experiment's sweeper\.params: train\.lrr=1e-4,1e-3: 'train\.lrr' is not a config key"),
     "run_on_other_data": Case("train (resume)", "a finished run's folder, same config, paths.data with another train split",
         case_run_on_other_data, r"run: holds a run trained on other data \(train\.npy differ from "),
     "unknown_precision": Case("train", "train.precision=fp8",
@@ -554,6 +576,20 @@ def test_overrides_check_covers_hydra_keys_and_sweeps_and_leaves_hydras_flags(mo
         override_error("config", slurm_sweep)                          # not on a cluster: before multirun.yaml is written
     monkeypatch.setattr(shutil, "which", lambda name: "/usr/bin/sbatch" if name == "sbatch" else real_which(name))
     override_error("config", slurm_sweep)                              # on a login node: goes on
+    from benchmarks.rundata import check_data_present
+
+    with pytest.raises(UserError, match=r"nodata/prepared/synth_face-full: prepared dataset not found .*build it with "
+                                        r"`python -m data_pipelines\.prepare dataset=synth_face dataset\.size=full"):
+        override_error("config", slurm_sweep + ["profile=paper", "paths.data=/nonexistent/nodata"], before_submit=check_data_present)
+    override_error("config", ["-m", "+experiment=sweep_sis_lr_latent", "paths.data=/nonexistent/nodata"],
+                   before_submit=check_data_present)                  # a local sweep: each job says it itself
+    # every key, option and value of a sweep is checked before any job starts
+    with pytest.raises(UserError, match=r"train\.lr=abc: train\.lr is a number"):
+        override_error("config", ["-m", "train.lr=1e-3,abc"])
+    with pytest.raises(UserError, match=r"eval\.dense=maybe: eval\.dense is a boolean"):
+        override_error("config", ["eval.dense=maybe"])
+    override_error("config", ["-m", "train.lr=1e-3,1e-2", "seed=range(2,5)", "task.noise=1.5", "task=super_resolution",
+                              "eval.dense=false", "seeds=[2,3]", "train.lr_schedule=cosine", "method=sis,tdeform"])
     with pytest.raises(UserError, match=r"hydra/launcher=slurmm: no hydra/launcher config named 'slurmm' "
                                         r"\(did you mean slurm"):
         override_error("config", ["-m", "hydra/launcher=slurmm"])

@@ -23,7 +23,7 @@ def _run(args, cwd, timeout=120):
 def test_sweep_config_composes_with_the_real_entry_point(tmp_path):
     p = _run(["-m", "benchmarks.train", "+experiment=sweep_sis_lr_latent", "hydra/launcher=local_joblib",
               "--cfg", "hydra"], cwd=REPO)
-    assert "runs/sweeps/sweep_sis_lr_latent" in p.stdout
+    assert "${paths.runs}/sweeps/sweep_sis_lr_latent/${profile_name}" in p.stdout
     assert "train.lr: 1e-3,3e-4" in p.stdout and "method.latent: 32,64" in p.stdout
     assert "JoblibLauncher" in p.stdout and "n_jobs: 2" in p.stdout
 
@@ -108,3 +108,25 @@ def test_the_same_sweep_reordered_is_refused_saying_why(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "holds this sweep with its overrides in another order" in err
     assert "give them as recorded (train.lr=1e-3,1e-2 method.latent=16,32)" in err
+
+
+def test_sweep_with_seeds_reports_one_row_per_setting(tmp_path):
+    """-m with seeds=[…] (the real entry point defers Hydra's .hydra/ as here): each job folder holds
+    its own .hydra/ and the seeds' aggregate, so the sweep table has one row per setting, the swept
+    key beside it and the interval over seeds; the jobs' seed folders are not sweeps of their own."""
+    from benchmarks import report as rep
+    from benchmarks import tables
+
+    sweep = tmp_path / "sweep"
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")]),
+           "SISBENCH_HYDRA_OUTPUT_SUBDIR": ".hydra"}
+    p = subprocess.run([sys.executable, str(APP), "-m", "profile=test", "train.epochs=1", "train.lr=1e-3,1e-2",
+                        "seeds=[2,3]", "hydra.output_subdir=null", f"hydra.sweep.dir={sweep}"],
+                       cwd=tmp_path, env=env, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for job in ("0", "1"):
+        assert (sweep / job / ".hydra" / "overrides.yaml").is_file() and (sweep / job / "seed3" / ".hydra").is_dir()
+    assert rep.find_sweeps(tmp_path) == [sweep]
+    df, swept = tables.sweep_frame(sweep)
+    assert swept == ["train.lr"] and sorted(df["train.lr"]) == [1e-3, 1e-2]
+    assert df["n_seeds"].tolist() == [2, 2] and df["l2_mm_ci95_seeds"].notna().all()
