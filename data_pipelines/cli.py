@@ -143,7 +143,7 @@ def _check_value_types(config_name: str, overrides: Sequence[str], sweeps, confi
         values = list(o.sweep_iterator()) if o.is_sweep_override() and _sweep_values(o) else (
             [] if o.is_sweep_override() else [o.value()])
         for v in values:
-            if v is None:
+            if v is None or (isinstance(v, str) and "${" in v):     # null, or an interpolation resolved later
                 continue
             if isinstance(default, bool) and not isinstance(v, bool):
                 raise UserError(f"{key}={v}: {key} is a boolean (true or false; its default: {str(default).lower()})")

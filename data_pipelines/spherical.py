@@ -337,7 +337,10 @@ def choi_map(V: np.ndarray, F: np.ndarray, big_face: int, L: sp.spmatrix | None 
             P = 1.0 / np.conj(z)
             mu = beltrami_coefficient(P, V, F)
             K = _lbs_stiffness(P, F, mu)
-            g = _solve_block(K, fixed, np.stack([P[fixed].real, P[fixed].imag], 1))
+            try:
+                g = _solve_block(K, fixed, np.stack([P[fixed].real, P[fixed].imag], 1))
+            except RuntimeError:     # "Factor is exactly singular": where the north step folds, |μ| ≥ 1
+                continue             # makes K indefinite — the next fraction, else the north-step map
         g = g[:, 0] + 1j * g[:, 1]
         if np.isfinite(g).all():
             T = _inv_stereo_south(g)

@@ -128,3 +128,27 @@ def test_quality_identity_and_flip_count():
     S[F[0, 0]] = -S[F[0, 0]]            # drag one vertex to the antipode: its faces flip
     q = map_quality(V, F, S)
     assert q["flips"] > 0 and q["flipped_area_fraction"] > 0
+
+
+def test_choi_map_survives_a_singular_beltrami_system():
+    """On a limb-like part (icosphere stretched 20× along z, one end cut, filled) the north step folds
+    faces, |μ| ≥ 1 there makes the south step's stiffness indefinite and its factorisation singular:
+    choi_map falls back (next fixed fraction, else the north-step map) instead of raising."""
+    import trimesh
+
+    from data_pipelines import spherical as S
+    from data_pipelines.holes import fill_holes
+
+    m = trimesh.creation.icosphere(4)
+    V = np.asarray(m.vertices, dtype=np.float64).copy()
+    F = np.asarray(m.faces, dtype=np.int64)
+    keep_v = V[:, 2] <= 0.8
+    keep_f = keep_v[F].all(1)
+    ids = np.cumsum(keep_v) - 1
+    V, F = V[keep_v] * np.array([1.0, 1.0, 20.0]), ids[F[keep_f]]
+    Vc, Fc = fill_holes(V, F)
+    L = S.intrinsic_delaunay_laplacian(Vc, Fc)
+    for f in S.big_triangle_candidates(Vc, Fc)[:3]:
+        with np.errstate(all="ignore"):
+            X = S.choi_map(Vc, Fc, f, L)
+        assert X.shape == Vc.shape
