@@ -397,8 +397,8 @@ def write_comparisons(df: pd.DataFrame, out_dir: Path, cfg: CompareConfig = Comp
     profiles = sorted({p for p in df["profile"] if p}) if len(df) else []
     md = [
         "# Paired comparisons — method A vs method B on the same test meshes\n",
-        f"**{', '.join(profiles) or 'unknown'} profile; {', '.join(map(str, seeds)) or '?'} seed(s).** "
-        "`diff` = mean over test meshes (and seeds) of A − B per mesh: negative = A better. L2 in mm, "
+        (f"**{', '.join(profiles) or 'unknown'} profile; {', '.join(map(str, seeds)) or '?'} seed(s).** " if len(df) else "")
+        + "`diff` = mean over test meshes (and seeds) of A − B per mesh: negative = A better. L2 in mm, "
         f"time in s (test-set inference). `{int(cfg.level * 100)} % CI` = paired bootstrap over test meshes "
         f"({cfg.bootstrap:,} resamples, seed {cfg.seed}; nested over seeds when there are several; timing: "
         "over the timing repeats); `CI over seeds` = t interval of the per-seed mean differences (n/a for one "
