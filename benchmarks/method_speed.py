@@ -54,12 +54,17 @@ def full_face_context():
 def make_batch(ctx, B: int, sr: bool):
     from data_pipelines.sampling import SuperResolutionSampler
 
+    from benchmarks.batches import Batch
+
     x = torch.randn(B, ctx.n_vertices, 3)
-    batch = {"x": x}
-    if sr:
+    batch = Batch()
+    batch.target = x
+    if sr:       # as the harness's batches: the sparse input only, the full mesh withheld
         s = SuperResolutionSampler(ctx.part.numpy(), ctx.sphere.numpy()).sample(
             1000, B, np.random.default_rng(0)).to_torch()
         batch.update(sr=s, points_xyz=x[torch.arange(B)[:, None], s.sample_ids])
+    else:
+        batch["x"] = x
     return batch
 
 
@@ -71,7 +76,7 @@ def time_method(model, batch, repeats: int) -> tuple[float, float]:
         y = model(batch)
         t1 = time.perf_counter()
         if trainable:
-            (y - batch["x"]).abs().mean().backward()
+            (y - batch.target).abs().mean().backward()
             model.zero_grad(set_to_none=True)
         t2 = time.perf_counter()
         if i:                       # first pass = warm-up
