@@ -26,6 +26,7 @@ if __name__ == "__main__":   # before torch: glibc reads malloc tunables only at
 import inspect
 import logging
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -230,6 +231,43 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
     fresh = _holds_only_logs(out)
     try:
         ensure_writable_dir(out)
+    except UserError:
+        if fresh:
+            _remove_run_dir(out)
+        raise
+    lock = _lock_run_dir(out)       # refused: the folder is the other process's, left as it is
+    try:
+        return _train_locked(cfg, out, fresh, data, build_method, evaluate)
+    finally:
+        if lock is not None:
+            os.close(lock)
+
+
+def _lock_run_dir(out: Path) -> int | None:
+    """An exclusive advisory lock on the run folder itself (flock on its descriptor: no file is
+    written), held while this process trains there: the same run or sweep started twice at once
+    (resubmitted while still running) is refused instead of two processes writing one checkpoint.
+    None where the platform has no flock on folders (unguarded, as before)."""
+    try:
+        import fcntl
+
+        fd = os.open(out, os.O_RDONLY)
+    except (ImportError, OSError):
+        return None
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise UserError(f"{out}: another process is training in this folder (the same run or sweep started twice?); "
+                        "wait for it to end, or choose another hydra.run.dir (hydra.sweep.dir for a -m sweep)") from None
+    except OSError:          # a file system without flock on folders (some network mounts): unguarded
+        os.close(fd)
+        return None
+    return fd
+
+
+def _train_locked(cfg: DictConfig, out: Path, fresh: bool, data, build_method, evaluate: bool) -> dict:
+    try:
         attach_log_file(out / "train.log")
         _check_run_dir(out, cfg)
         save_hydra_files(cfg, out)

@@ -366,3 +366,22 @@ def test_parallel_seed_workers_train_the_same_weights_as_one_thread_in_turn(tmp_
     assert "training seeds [2, 3] in 2 processes of 1 thread(s)" in caplog.text
     assert par["seeds"] == seq["seeds"] == [2, 3]
     assert par["l2_mm_mean"] == pytest.approx(seq["l2_mm_mean"], rel=1e-5)
+
+
+def test_a_folder_another_process_trains_in_is_refused_and_left_alone(tmp_path, data):
+    """The same run started twice at once: the second is refused (flock on the run folder), and
+    the folder — the first one's — is not touched."""
+    import fcntl
+    import os
+
+    tmp_path.mkdir(exist_ok=True)
+    (tmp_path / "train.log").write_text("the other process's log\n")
+    fd = os.open(tmp_path, os.O_RDONLY)
+    fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)      # stands in for the other process (flock is per open file)
+    try:
+        with pytest.raises(UserError, match="another process is training in this folder"):
+            run(tmp_path, data)
+        assert [p.name for p in tmp_path.iterdir()] == ["train.log"]
+    finally:
+        os.close(fd)
+    assert run(tmp_path, data)["epochs_trained"] == 3           # once it is free
