@@ -82,7 +82,9 @@ def override_error(config_name: str, args: Sequence[str], config_dir: Path = CON
                                        shown={_key(a): a for a in extra}) is None:
             return
         sweeps += list(more)
-    _check_value_types(config_name, overrides, sweeps, config_dir)
+    groups = [_with_value(o, _sweep_values(o)[0]) if o.is_sweep_override() else a for a, o in zip(args, parsed)
+              if _is_group(cfg, o) and not o.is_delete() and (not o.is_sweep_override() or _sweep_values(o))]
+    _check_value_types(config_name, groups, sweeps, config_dir)
     target = str(cfg.hydra.launcher.get("_target_", "")) if multirun and "launcher" in cfg.hydra else ""
     if target.endswith("SlurmLauncher") and shutil.which("sbatch") is None:
         # submitit would fail after Hydra has written the sweep's multirun.yaml
@@ -118,24 +120,27 @@ def _select(cfg, key: str):
 
 
 def _is_group(cfg, o) -> bool:
-    """A config-group choice (``method=sis``, ``hydra/launcher=…``), not a value."""
+    """A config-group choice (``method=sis``, ``hydra/launcher=…``, ``+experiment=…``), not a value."""
     from omegaconf import DictConfig
 
     key = o.key_or_group
-    return "/" in key or ("." not in key and (_select(cfg, key) is None or isinstance(_select(cfg, key), DictConfig)))
+    if "/" in key:
+        return True
+    node = _select(cfg, key) if "." not in key else 0
+    return node is None or isinstance(node, DictConfig)
 
 
-def _check_value_types(config_name: str, overrides: Sequence[str], sweeps, config_dir: Path) -> None:
+def _check_value_types(config_name: str, groups: Sequence[str], overrides, config_dir: Path) -> None:
     """A number where the config holds a number, a boolean where it holds a boolean: each single
-    value and each swept value, against the defaults composed with the command line's group choices."""
-    groups = [a for a in overrides if "." not in _key(a) and not a.startswith("~")]
+    value and each swept value of ``overrides`` (parsed), against the defaults composed with the
+    command line's config-group choices ``groups`` alone."""
     try:
         base = _compose(config_name, groups, config_dir)
     except Exception:
         return
-    for o in sweeps:
+    for o in overrides:
         key = o.key_or_group
-        if "." not in key or "/" in key or o.is_delete() or key.startswith("hydra."):
+        if o.is_delete() or key.startswith("hydra.") or _is_group(base, o):
             continue
         default = _select(base, key)
         if default is None or isinstance(default, str) or not isinstance(default, (bool, int, float)):
