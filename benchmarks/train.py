@@ -213,7 +213,7 @@ def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData, erro
     rec = {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
            "data": data_identity(data), "eval": _eval_config(cfg)}
     if error is not None:
-        rec["error"] = error.splitlines()[0][:500] if error else error
+        rec["error"] = (error.splitlines() or [""])[0][:500]     # the first line, as the error line shows it
     save_json(out / "run.json", rec)
 
 
