@@ -90,11 +90,10 @@ def _build_hint(stage: str, cfg: DictConfig) -> str:
     return f"build it with `{steps}` (or `dvc repro`)"
 
 
-def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> Path:
+def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> None:
     p = Path(path)
     if not p.is_dir() or not any(p.iterdir()):
         raise UserError(f"{p}: {what} not found (cfg.paths.{ {'prepare': 'prepared', 'parameterize': 'sphere'}.get(stage, stage)}); {_build_hint(stage, cfg)}")
-    return p
 
 
 
@@ -158,9 +157,8 @@ def check_data_present(cfg: DictConfig) -> None:
 
 def load_run_data(cfg: DictConfig) -> RunData:
     """Load the prepared dataset, sphere map and hierarchy named by ``cfg.paths``."""
-    prepared_dir = _need_dir(cfg.paths.prepared, "prepared dataset", "prepare", cfg)
-    sphere_dir = _need_dir(cfg.paths.sphere, "sphere map", "parameterize", cfg)
-    hier_dir = _need_dir(cfg.paths.hierarchy, "mesh hierarchy", "hierarchy", cfg)
+    check_data_present(cfg)
+    prepared_dir, sphere_dir, hier_dir = (Path(str(p)) for p in (cfg.paths.prepared, cfg.paths.sphere, cfg.paths.hierarchy))
     from data_pipelines.hierarchy import load_hierarchy
     from data_pipelines.parameterize import load_sphere
     from data_pipelines.prepared import dense_ground_truth, load_prepared
