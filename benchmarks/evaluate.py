@@ -39,6 +39,7 @@ from benchmarks.runtime import (
     set_determinism,
 )
 from benchmarks.timing import time_inference
+from benchmarks.settings import check_setting, check_settings
 from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import read_json, save_json
@@ -442,6 +443,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     if cfg.get("seeds"):
         raise UserError(f"seeds={list(cfg.seeds)}: evaluate one seed at a time (seed=<k>, one of them); "
                         "`python -m benchmarks.train` with the same seeds re-aggregates their metrics")
+    check_settings(cfg)
     out = out_dir(cfg)
     ensure_writable_dir(out)
     attach_log_file(out / "evaluate.log")
@@ -472,5 +474,5 @@ def main(cfg: DictConfig) -> None:
 
 
 if __name__ == "__main__":
-    check_overrides("config")
+    check_overrides("config", check_value=check_setting)
     main()

@@ -69,6 +69,7 @@ from benchmarks.runtime import (
     resolve_precision,
     set_rng_state,
 )
+from benchmarks.settings import check_setting, check_settings
 from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.mesh_io import save_json
@@ -224,6 +225,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
     """Train (unless the method has nothing to train), evaluate, write metrics.json; return metrics.
     ``evaluate=False`` stops after training (checkpoints written): a parallel seed worker does that,
     and the evaluation, inference timing included, runs afterwards alone (``train_seeds``)."""
+    check_settings(cfg)         # before anything is written (train.epochs=0 would publish an untrained model)
     if cfg.get("seeds"):
         return train_seeds(cfg, data, build_method)
     out = out_dir(cfg)
@@ -358,9 +360,7 @@ def make_scheduler(opt: torch.optim.Optimizer, tc: DictConfig) -> torch.optim.lr
     if kind == "exponential":
         return torch.optim.lr_scheduler.StepLR(opt, step_size=1, gamma=float(tc.lr_decay))
     if kind == "cosine":
-        lr_min = float(tc.get("lr_min", 0.0))
-        if not 0.0 <= lr_min <= 1.0:
-            raise UserError(f"train.lr_min={lr_min}: must lie in [0, 1] (a fraction of train.lr)")
+        lr_min = float(tc.get("lr_min", 0.0))     # in [0, 1]: benchmarks.settings
         return torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=int(tc.epochs), eta_min=lr_min * float(tc.lr))
     raise UserError(f"train.lr_schedule={kind!r}: unknown; one of {', '.join(LR_SCHEDULES)}")
 
@@ -565,7 +565,7 @@ def _hydra_main(cfg: DictConfig) -> None:
 def main() -> None:
     from benchmarks.rundata import check_data_present
 
-    check_overrides("config", before_submit=check_data_present)
+    check_overrides("config", before_submit=check_data_present, check_value=check_setting)
     sys.argv = [sys.argv[0]] + defer_hydra_output_subdir(sys.argv[1:])
     _hydra_main()
 

@@ -27,20 +27,22 @@ MODES = {"-m": "--multirun", "--multirun": "--multirun", "-r": "--run", "--run":
 
 
 def check_overrides(config_name: str, argv: Sequence[str] | None = None, config_dir: Path = CONF,
-                    before_submit=None) -> None:
+                    before_submit=None, check_value=None) -> None:
     """Exit 2 with ``error: <override>: …`` when an override of ``argv`` (default ``sys.argv[1:]``)
     names a key or a config-group option that ``config_name`` does not have. ``before_submit(cfg)``
     (raising ``UserError``) runs on the composed config of a sweep bound for SLURM, before any job is
-    submitted (``benchmarks.train``: is the data there?)."""
+    submitted (``benchmarks.train``: is the data there?). ``check_value(key, value)`` (raising
+    ``UserError``) checks each single and each swept value's range (``benchmarks.settings``)."""
     args = list(sys.argv[1:] if argv is None else argv)
     try:
-        override_error(config_name, args, config_dir, before_submit)
+        override_error(config_name, args, config_dir, before_submit, check_value)
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
 
 
-def override_error(config_name: str, args: Sequence[str], config_dir: Path = CONF, before_submit=None) -> None:
+def override_error(config_name: str, args: Sequence[str], config_dir: Path = CONF, before_submit=None,
+                   check_value=None) -> None:
     """Raise ``UserError`` for an override naming no key / no option; return otherwise."""
     modes = sorted({MODES[a] for a in args if a in MODES})
     if len(modes) > 1:     # Hydra would raise a ValueError with its traceback
@@ -84,7 +86,7 @@ def override_error(config_name: str, args: Sequence[str], config_dir: Path = CON
         sweeps += list(more)
     groups = [_with_value(o, _sweep_values(o)[0]) if o.is_sweep_override() else a for a, o in zip(args, parsed)
               if _is_group(cfg, o) and not o.is_delete() and (not o.is_sweep_override() or _sweep_values(o))]
-    _check_value_types(config_name, groups, sweeps, config_dir)
+    _check_value_types(config_name, groups, sweeps, config_dir, check_value)
     target = str(cfg.hydra.launcher.get("_target_", "")) if multirun and "launcher" in cfg.hydra else ""
     if target.endswith("SlurmLauncher") and shutil.which("sbatch") is None:
         # submitit would fail after Hydra has written the sweep's multirun.yaml
@@ -130,10 +132,11 @@ def _is_group(cfg, o) -> bool:
     return node is None or isinstance(node, DictConfig)
 
 
-def _check_value_types(config_name: str, groups: Sequence[str], overrides, config_dir: Path) -> None:
+def _check_value_types(config_name: str, groups: Sequence[str], overrides, config_dir: Path,
+                       check_value=None) -> None:
     """A number where the config holds a number, a boolean where it holds a boolean: each single
     value and each swept value of ``overrides`` (parsed), against the defaults composed with the
-    command line's config-group choices ``groups`` alone."""
+    command line's config-group choices ``groups`` alone; then ``check_value(key, value)``."""
     try:
         base = _compose(config_name, groups, config_dir)
     except Exception:
@@ -143,17 +146,18 @@ def _check_value_types(config_name: str, groups: Sequence[str], overrides, confi
         if o.is_delete() or key.startswith("hydra.") or _is_group(base, o):
             continue
         default = _select(base, key)
-        if default is None or isinstance(default, str) or not isinstance(default, (bool, int, float)):
-            continue
+        typed = isinstance(default, (bool, int, float))
         values = list(o.sweep_iterator()) if o.is_sweep_override() and _sweep_values(o) else (
             [] if o.is_sweep_override() else [o.value()])
         for v in values:
-            if v is None or (isinstance(v, str) and "${" in v):     # null, or an interpolation resolved later
+            if isinstance(v, str) and "${" in v:     # an interpolation, resolved later
                 continue
-            if isinstance(default, bool) and not isinstance(v, bool):
+            if typed and v is not None and isinstance(default, bool) and not isinstance(v, bool):
                 raise UserError(f"{key}={v}: {key} is a boolean (true or false; its default: {str(default).lower()})")
-            if not isinstance(default, bool) and (isinstance(v, bool) or not isinstance(v, (int, float))):
+            if typed and v is not None and not isinstance(default, bool) and (isinstance(v, bool) or not isinstance(v, (int, float))):
                 raise UserError(f"{key}={v if v != '' else '(empty)'}: {key} is a number (its default: {default})")
+            if check_value is not None:
+                check_value(key, v)
 
 
 def _checked_compose(config_name: str, overrides: Sequence[str], config_dir: Path, where: str = "",

@@ -106,7 +106,7 @@ def test_cosine_schedule_logs_its_rates_and_resumes_exactly(tmp_path, data):
 
 
 @pytest.mark.parametrize("override, match", [("train.lr_schedule=step", "train.lr_schedule='step': unknown"),
-                                             ("train.lr_min=1.5", "train.lr_min=1.5: must lie in")])
+                                             ("train.lr_min=1.5", "train.lr_min=1.5: must be a number ≥ 0 and ≤ 1")])
 def test_bad_schedule_keys_are_refused_by_name(tmp_path, data, override, match):
     with pytest.raises(UserError, match=match):
         run(tmp_path, data, ["train.lr_schedule=cosine", override])
