@@ -97,7 +97,9 @@ stages:
         - conf/dataset/${item}.yaml
         - conf/method
         - ${paths.data}/prepared/${item}-${dataset.size}
-        - ${paths.data}/sphere/${item}-${dataset.size}
+        # sphere.npz, not the folder: its quality.json holds the map's wall time (SPEC §3.3), and a rebuild
+        # that gives the same map must not retrain every run
+        - ${paths.data}/sphere/${item}-${dataset.size}/sphere.npz
         - ${paths.data}/hierarchy/${item}-${dataset.size}
       params:
         - params.yaml:
@@ -126,6 +128,7 @@ stages:
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
+      - benchmarks/settings.py
       - benchmarks/curves.py
       - methods
       - data_pipelines/cli.py
@@ -140,7 +143,7 @@ stages:
       - conf/method/${item.method}.yaml
       - conf/task/reconstruction.yaml
       - ${paths.data}/prepared/${item.dataset}-${dataset.size}
-      - ${paths.data}/sphere/${item.dataset}-${dataset.size}
+      - ${paths.data}/sphere/${item.dataset}-${dataset.size}/sphere.npz
       - ${paths.data}/hierarchy/${item.dataset}-${dataset.size}
     params:
       - params.yaml:      # all of it: the launcher forwards any changed key to the run
@@ -169,6 +172,7 @@ stages:
       - benchmarks/batches.py
       - benchmarks/fastpath.py
       - benchmarks/rundata.py
+      - benchmarks/settings.py
       - benchmarks/curves.py
       - methods
       - data_pipelines/cli.py
@@ -183,7 +187,7 @@ stages:
       - conf/method/${item.method}.yaml
       - conf/task/super_resolution.yaml
       - ${paths.data}/prepared/${item.dataset}-${dataset.size}
-      - ${paths.data}/sphere/${item.dataset}-${dataset.size}
+      - ${paths.data}/sphere/${item.dataset}-${dataset.size}/sphere.npz
       - ${paths.data}/hierarchy/${item.dataset}-${dataset.size}
     params:
       - params.yaml:      # all of it: the launcher forwards any changed key to the run

@@ -121,14 +121,56 @@ def check_prepared_matches(manifest: dict, cfg: DictConfig, prepared_dir: Path) 
                         "or use the settings it was prepared with")
 
 
-def check_sphere_map_matches(sph: dict, cfg: DictConfig, sphere_dir: Path) -> None:
-    """Refuse a sphere map built with another ``sphere_map`` (map_method) than the run's config."""
+def check_sphere_map_matches(sph: dict, cfg: DictConfig, sphere_dir: Path, V=None, F=None, labels=None,
+                             prepared_dir: Path | None = None) -> None:
+    """Refuse a sphere map that is not the one of this run: built with another ``sphere_map``
+    (map_method), of another template (``template_checksum``; maps written before the field: by
+    vertex count), or with other parts than the prepared data has (its labels, or the template's
+    connected components without labels) — a stale map would otherwise train, and file the errors
+    of one part under another's name, silently."""
+    path = Path(sphere_dir) / "sphere.npz"
     want = str(cfg.get("sphere_map", "auto") or "auto")
     built = str(sph["map_method"]) if "map_method" in sph else "auto"   # maps built before the key: auto
     if built != want:
-        raise UserError(f"{Path(sphere_dir) / 'sphere.npz'}: field 'map_method' is {built!r} but the run's "
+        raise UserError(f"{path}: field 'map_method' is {built!r} but the run's "
                         f"sphere_map is {want!r}; {_build_hint('parameterize', cfg)} into another "
                         "paths.sphere, or set sphere_map to what it was built with")
+    if V is None:
+        return
+    rebuild = _build_hint("parameterize", cfg)
+    if len(sph["sphere"]) != len(V):
+        raise UserError(f"{sphere_dir}: sphere map has {len(sph['sphere'])} vertices but the template in {prepared_dir} "
+                        f"has {len(V)}; {rebuild}")
+    from data_pipelines.parameterize import sphere_template_checksum
+
+    if "template_checksum" in sph and str(sph["template_checksum"]) != sphere_template_checksum(V, F):
+        raise UserError(f"{path}: field 'template_checksum' is not the one of the template in {prepared_dir} "
+                        f"(a map of another template or of an earlier prepare); {rebuild}")
+    part = np.asarray(sph["part"], dtype=np.int64)
+    if labels is not None:
+        expected, what = np.asarray(labels, dtype=np.int64), f"the {len(np.unique(labels))} labelled parts of {prepared_dir}"
+    else:
+        expected = _components(len(V), F)
+        what = f"the {expected.max() + 1} connected components of the template in {prepared_dir} (it has no labels)"
+    if not _same_partition(part, expected):
+        raise UserError(f"{path}: field 'part' splits the template into {len(np.unique(part))} parts, not into {what}; "
+                        f"{rebuild}")
+
+
+def _components(n: int, F) -> np.ndarray:
+    """Connected component of each of the n vertices over the faces' edges."""
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    F = np.asarray(F, dtype=np.int64)
+    i, j = np.concatenate([F[:, 0], F[:, 1], F[:, 2]]), np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
+    return connected_components(sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)[1]
+
+
+def _same_partition(a: np.ndarray, b: np.ndarray) -> bool:
+    """a and b group the vertices alike (one-to-one between their values)."""
+    pairs = np.unique(np.stack([a, b], 1), axis=0)
+    return len(pairs) == len(np.unique(a)) == len(np.unique(b))
 
 
 def check_hierarchy_matches(hier_dir: Path, checksum: str, V, F, prepared_dir: Path, cfg: DictConfig) -> None:
@@ -168,16 +210,11 @@ def load_run_data(cfg: DictConfig) -> RunData:
     from data_pipelines.prepare import check_source_matches
 
     check_source_matches(prep, cfg.dataset, prepared_dir, _build_hint("prepare", cfg))
-    sph = load_sphere(sphere_dir)
-    check_sphere_map_matches(sph, cfg, sphere_dir)
-    hier = load_hierarchy(hier_dir)
     V = np.asarray(prep.template_V, dtype=np.float64)
+    sph = load_sphere(sphere_dir)
+    check_sphere_map_matches(sph, cfg, sphere_dir, V, prep.F, getattr(prep, "labels", None), prepared_dir)
+    hier = load_hierarchy(hier_dir)
     check_hierarchy_matches(hier_dir, hier.checksum, V, prep.F, prepared_dir, cfg)
-    if len(sph["sphere"]) != len(V):
-        raise UserError(
-            f"{sphere_dir}: sphere map has {len(sph['sphere'])} vertices but the template in {prepared_dir} has {len(V)}; "
-            f"rebuild it: {_build_hint('parameterize', cfg)}"
-        )
     manifest = dict(getattr(prep, "manifest", {}) or {})
     synthetic = bool(prep.is_synthetic)
 

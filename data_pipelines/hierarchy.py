@@ -521,7 +521,8 @@ def cached_hierarchy(V, F, cache_dir, factors=(4, 4, 4, 4), min_vertices: int = 
 # entry point
 # ---------------------------------------------------------------------------------------------
 def run(mesh, out, factors=(4, 4, 4, 4), min_vertices: int = 16, overwrite: bool = False) -> dict:
-    """Plain entry function: read ``mesh``, build the hierarchy, write ``out``; returns levels.json."""
+    """Plain entry function: read ``mesh``, build the hierarchy, write ``out``; returns levels.json's
+    fields plus ``seconds`` (the build's wall time, printed, not written)."""
     from data_pipelines.mesh_io import read_mesh
 
     try:
@@ -537,10 +538,12 @@ def run(mesh, out, factors=(4, 4, 4, 4), min_vertices: int = 16, overwrite: bool
     t0 = time.perf_counter()
     h = build_hierarchy(V, F, factors, int(min_vertices), where=str(mesh))
     meta = _meta(h, factors, int(min_vertices))
-    meta["seconds"] = round(time.perf_counter() - t0, 3)
+    seconds = round(time.perf_counter() - t0, 3)
+    # levels.json holds no wall time: a rebuild gives a byte-identical folder, so DVC keeps every
+    # stage that depends on it (a time in it would retrain all runs after any rebuild)
     with atomic_dir(out, overwrite=overwrite) as tmp:
         _write(h, Path(tmp), meta)
-    return meta
+    return {**meta, "seconds": seconds}
 
 
 def _hydra_main():

@@ -49,12 +49,12 @@ import numpy as np
 from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
 from data_pipelines.holes import fill_and_map
-from data_pipelines.mesh_io import atomic_dir, read_mesh, save_json
+from data_pipelines.mesh_io import atomic_dir, read_mesh, save_json, sha256_arrays
 from data_pipelines.spherical import MAP_METHODS, map_quality, spherical_map, theta_phi
 from data_pipelines.topology import euler_characteristic, split_parts
 
 __all__ = ["ClosedPart", "Parameterization", "parameterize", "save_parameterization", "load_sphere",
-           "load_labels", "run", "main"]
+           "sphere_template_checksum", "load_labels", "run", "main"]
 
 
 @dataclass
@@ -83,6 +83,7 @@ class Parameterization:
     theta_phi: np.ndarray       # (V,2) float64
     quality: list               # one dict per part
     parts: list                 # list[ClosedPart]
+    template_checksum: str = ""  # sphere_template_checksum(V, F) of the template it maps
 
 
 # template edges shorter than this on the unit sphere: a float32 decoder can hardly tell their
@@ -161,7 +162,14 @@ def parameterize(V, F, labels=None, part_names=None, *, method: str = "auto", co
         sphere[p.vertices] = m.sphere[:n]
         quality.append(rec)
         closed.append(ClosedPart(p.part_id, p.name, p.vertices, p.template_faces, Vc, Fc, m.sphere))
-    return Parameterization(part=part, sphere=sphere, theta_phi=theta_phi(sphere), quality=quality, parts=closed)
+    return Parameterization(part=part, sphere=sphere, theta_phi=theta_phi(sphere), quality=quality, parts=closed,
+                            template_checksum=sphere_template_checksum(V, F))
+
+
+def sphere_template_checksum(V, F) -> str:
+    """Which template a sphere map belongs to: sha256 of V (float64) and F (int64). Stored in
+    sphere.npz (``template_checksum``); the runs refuse a map of another template (benchmarks/rundata.py)."""
+    return sha256_arrays(np.asarray(V, dtype=np.float64), np.asarray(F, dtype=np.int64))
 
 
 def save_parameterization(p: Parameterization, out_dir, *, overwrite: bool = False) -> Path:
@@ -169,6 +177,7 @@ def save_parameterization(p: Parameterization, out_dir, *, overwrite: bool = Fal
     methods = sorted({str(q.get("map_method", "auto")) for q in p.quality}) or ["auto"]
     arrays = {"part": p.part.astype(np.int64), "sphere": p.sphere.astype(np.float64),
               "map_method": np.array(",".join(methods)),   # checked by the runs (benchmarks/rundata.py)
+              "template_checksum": np.array(p.template_checksum),   # so is this
               "theta_phi": p.theta_phi.astype(np.float64),
               "part_ids": np.array([c.part_id for c in p.parts], dtype=np.int64)}
     for i, c in enumerate(p.parts):

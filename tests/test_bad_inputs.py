@@ -251,6 +251,34 @@ def case_sphere_mismatch(tmp):
     return call, _run_outputs(out)
 
 
+def _edit_sphere(tmp, **fields):
+    from data_pipelines.prepared import save_npz_deterministic
+
+    root = _run_inputs(tmp)
+    sph = next((root / "sphere").iterdir()) / "sphere.npz"
+    with np.load(sph) as z:
+        d = {k: z[k] for k in z.files}
+    d.update({k: f(d) for k, f in fields.items()})
+    save_npz_deterministic(sph, **d)
+    call, out = _train(tmp, data_root=root)
+    return call, _run_outputs(out)
+
+
+def case_sphere_of_another_template(tmp):
+    from data_pipelines.mesh_io import read_mesh
+    from data_pipelines.parameterize import sphere_template_checksum
+
+    def other(d):
+        V, F = read_mesh(next((tmp / "data" / "prepared").iterdir()) / "template.ply")
+        return np.array(sphere_template_checksum(V + 1e-3, F))     # same counts, another template
+
+    return _edit_sphere(tmp, template_checksum=other)
+
+
+def case_sphere_of_other_parts(tmp):
+    return _edit_sphere(tmp, part=lambda d: np.where(np.arange(len(d["part"])) < 40, d["part"].max() + 1, d["part"]))
+
+
 def case_hierarchy_of_another_template(tmp):
     import json
 
@@ -359,6 +387,13 @@ CASES: dict[str, Case] = {
     "nan_vertices": Case("prepare (COMA)", "a mesh with an Inf coordinate",
         lambda t: _coma(t, lambda p: write_ply_file(p, np.where(np.arange(42)[:, None] == 3, np.inf, small_template()[0]), small_template()[1])),
         r"\.ply: field 'vertex' has non-finite \(NaN/Inf\) coordinates"),
+    "millimetres": Case("prepare (COMA)", "a mesh in millimetres among meshes in metres",
+        lambda t: _coma(t, lambda p: write_ply_file(p, small_template()[0] * 1000, small_template()[1])),
+        r"\.ply: field 'vertex' spans [\d.]+ \(bounding-box diagonal\), more than 10 m for one mesh; meshes are read "
+        r"as metres .*: convert millimetres \(÷ 1000\) or centimetres \(÷ 100\) to metres"),
+    "far_vertex": Case("prepare (COMA)", "a mesh with one vertex at 1e30",
+        lambda t: _coma(t, lambda p: write_ply_file(p, np.where(np.arange(42)[:, None] == 3, 1e30, small_template()[0]), small_template()[1])),
+        r"\.ply: field 'vertex' spans [\de+.]+ \(bounding-box diagonal\), more than 10 m"),
     "corrupt_ply": Case("prepare (COMA)", "a .ply file of random bytes",
         lambda t: _coma(t, lambda p: p.write_bytes(np.random.default_rng(0).bytes(500))),
         r"\.ply: not a PLY file \(missing 'ply' magic or 'end_header'\)"),
@@ -396,6 +431,14 @@ CASES: dict[str, Case] = {
         r"prepared dataset not found \(cfg\.paths\.prepared\); build it with `python -m data_pipelines\.prepare"),
     "sphere_mismatch": Case("train", "sphere map of 500 vertices for a 540-vertex template",
         case_sphere_mismatch, r"sphere map has 500 vertices but the template in .* has 540"),
+    "sphere_of_another_template": Case("train", "a sphere map whose template_checksum is another template's (same vertex count)",
+        case_sphere_of_another_template,
+        r"sphere\.npz: field 'template_checksum' is not the one of the template in .*; build it with "
+        r"`python -m data_pipelines\.parameterize"),
+    "sphere_of_other_parts": Case("train", "a sphere map whose parts are not the template's (a stale map, built without labels)",
+        case_sphere_of_other_parts,
+        r"sphere\.npz: field 'part' splits the template into \d+ parts, not into the \d+ connected components of the "
+        r"template in .* \(it has no labels\); build it with `python -m data_pipelines\.parameterize"),
     "hierarchy_mismatch": Case("train", "a hierarchy whose checksum is another template's (same vertex count)",
         case_hierarchy_of_another_template,
         r"levels\.json: field 'checksum' is not the one of the template in .*; build it with "

@@ -19,6 +19,21 @@ import numpy as np
 from data_pipelines.errors import UserError
 
 
+# Meshes are read as metres (COMA, DFAUST and Neural3DMM's .npy are): a head spans ~0.3 m, a body ~2 m.
+# Data in millimetres (or centimetres) spans 1000× (100×) more and would give errors in metres × 1000.
+MAX_EXTENT_M = 10.0         # bounding-box diagonal of one mesh
+MAX_COORDINATE_M = 1000.0   # any coordinate (a mesh may lie away from the origin, not a kilometre away)
+
+
+def _units_problem(extent: float, far: float) -> str:
+    if extent > MAX_EXTENT_M:
+        return (f"field 'vertex' spans {extent:.4g} (bounding-box diagonal), more than {MAX_EXTENT_M:g} m for one mesh; "
+                "meshes are read as metres (COMA, DFAUST and the Neural3DMM .npy files are): convert millimetres "
+                "(÷ 1000) or centimetres (÷ 100) to metres")
+    return (f"field 'vertex' has a coordinate {far:.4g} from the origin, more than {MAX_COORDINATE_M:g} m; meshes "
+            "are read as metres: convert the data to metres")
+
+
 @dataclass
 class MeshSource:
     """Base class; subclasses fill the fields and implement ``_read``."""
@@ -54,7 +69,21 @@ class MeshSource:
         if bad.any():
             k = int(np.flatnonzero(bad)[0])
             raise UserError(f"{self.describe(int(indices[k]))}: field 'vertex' has non-finite (NaN/Inf) coordinates")
+        if len(out):
+            extent = np.linalg.norm(out.max(axis=1).astype(np.float64) - out.min(axis=1), axis=1)
+            far = np.abs(out).max(axis=(1, 2))
+            bad = (extent > MAX_EXTENT_M) | (far > MAX_COORDINATE_M)
+            if bad.any():
+                k = int(np.flatnonzero(bad)[0])
+                raise UserError(f"{self.describe(int(indices[k]))}: {_units_problem(float(extent[k]), float(far[k]))}")
         return out
+
+    def __post_init__(self) -> None:
+        V = np.asarray(self.template_V, dtype=np.float64)
+        if len(V) and np.isfinite(V).all():
+            extent, far = float(np.linalg.norm(V.max(0) - V.min(0))), float(np.abs(V).max())
+            if extent > MAX_EXTENT_M or far > MAX_COORDINATE_M:
+                raise UserError(f"{self.name}: template: {_units_problem(extent, far)}")
 
     def describe(self, index: int) -> str:
         """Human-readable location (file / key) of mesh ``index`` for error messages."""
