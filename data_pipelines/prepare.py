@@ -165,6 +165,10 @@ def prepare(cfg) -> Path:
         full = subset["full_sizes"]
         print(f"  dataset.size={size}: 1 mesh in {subset['stride']} of the full split (train {full['train']}, "
               f"val {full['val']}, test {full['test']}); dataset.size=full (or profile=paper) prepares all of it")
+    coverage = getattr(source, "coverage_warning", None)     # COMA: a tree that is not the whole release
+    warning = coverage() if coverage is not None else None
+    if warning:
+        print(f"warning: {warning}", file=sys.stderr)
     return out
 
 

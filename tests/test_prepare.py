@@ -217,6 +217,57 @@ def test_prepare_dfaust_sequences_labels(tmp_path):
     assert frames == list(range(frames[0], frames[0] + 10))
 
 
+def test_prepare_coma_subset_warns_and_records_coverage(tmp_path, capsys):
+    """A subset of the release is prepared, with one warning line on stderr naming what is missing and
+    the subjects/expressions found in the manifest; an empty expression folder is one error, exit 2,
+    nothing written."""
+    from data_pipelines.errors import report_user_errors
+    from test_sources import SUBJECTS
+
+    rels = write_coma(tmp_path / "coma", frames=3)
+    capsys.readouterr()
+    p = load_prepared(run(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "dataset.size=full"))
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"warning: dataset.root={tmp_path / 'coma'}: not the full COMA release "
+                                               "(12 subjects x 12 expressions): missing 9 of 12 subjects ['FaceTalk_170809"), err
+    assert "missing 10 of 12 expressions ['eyebrow', 'high_smile'," in err[0]
+    c = p.manifest["provenance"]["coverage"]
+    assert c["subjects"] == SUBJECTS and c["expressions"] == EXPRESSIONS and len(c["missing_subjects"]) == 9
+    assert sorted(p.ids("train") + p.ids("val") + p.ids("test")) == rels
+    for r in rels[:3]:                       # the first subject's bareteeth folder emptied
+        (tmp_path / "coma" / r).unlink()
+    folder = tmp_path / "coma" / SUBJECTS[0] / "bareteeth"
+    with pytest.raises(SystemExit) as exc:
+        report_user_errors(run)(tmp_path, "dataset=coma", f"dataset.root={tmp_path / 'coma'}", "paths.data=" + str(tmp_path / "d2"))
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith(f"error: {folder}: expression folder holds no meshes"), err
+    assert not (tmp_path / "d2").exists()
+
+
+def test_prepare_dfaust_file_twice_is_refused(tmp_path, capsys):
+    from data_pipelines.errors import report_user_errors
+
+    write_dfaust(tmp_path / "df")
+    write_dfaust(tmp_path / "df", name="registrations_m.hdf5", seqs={"50002_hips": 3})
+    V, _ = small_template()
+    np.save(tmp_path / "labels.npy", body_labels(V))
+    args = ("dataset=dfaust", f"dataset.root={tmp_path / 'df'}", "dataset.size=full", f"dataset.labels={tmp_path / 'labels.npy'}")
+    files = "dataset.files=[registrations_f.hdf5,registrations_f.hdf5,registrations_m.hdf5]"
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exc:
+        report_user_errors(run)(tmp_path, *args, files)
+    assert exc.value.code == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"error: dataset.files: {tmp_path / 'df' / 'registrations_f.hdf5'} is listed more than once "
+                   "('registrations_f.hdf5' twice, items 0 and 1); its meshes would be counted twice and land in both "
+                   "train and test: list each file once"]
+    assert not (tmp_path / "data").exists()
+    p = load_prepared(run(tmp_path, *args, "dataset.files=[registrations_f.hdf5,registrations_m.hdf5]"))
+    assert sum(p.manifest["sizes"].values()) == sum(DFAUST_SEQS.values()) + 3
+    assert capsys.readouterr().err == ""      # DFAUST: no coverage warning
+
+
 def test_prepare_npy_given(tmp_path):
     write_npy(tmp_path / "n")
     out = run(tmp_path, "dataset=npy", f"dataset.root={tmp_path / 'n'}", "dataset.val=last")

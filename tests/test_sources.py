@@ -4,6 +4,7 @@ The writers here are also used by test_prepare.py.
 """
 from __future__ import annotations
 
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -237,6 +238,87 @@ def test_coma_frames_sort_by_number(tmp_path):
     np.testing.assert_allclose(src.read([2])[0], coma_mesh(V, 0, 0, 10), atol=1e-7)
 
 
+def test_coma_extension_in_any_case(tmp_path):
+    """A ``.PLY`` file (or a folder of them) is a mesh like a ``.ply``, in the same sorted place; one
+    frame twice (``.ply`` beside ``.PLY``) is refused, naming both files."""
+    rels = write_coma(tmp_path / "c", frames=3)
+    V, F = small_template()
+    up = rels[4][:-4] + ".PLY"
+    (tmp_path / "c" / rels[4]).rename(tmp_path / "c" / up)
+    folder = f"{SUBJECTS[2]}/{EXPRESSIONS[1]}"
+    for r in rels:
+        if r.startswith(folder + "/"):
+            (tmp_path / "c" / r).rename(tmp_path / "c" / (r[:-4] + ".Ply"))
+    want = [up if r == rels[4] else r[:-4] + ".Ply" if r.startswith(folder + "/") else r for r in rels]
+    src = open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    assert src.ids == want and len(src) == 18
+    np.testing.assert_allclose(src.read([4])[0], coma_mesh(V, 0, 1, 2), atol=1e-7)
+    write_ply_file(tmp_path / "c" / rels[4], V, F)          # bareteeth... .ply beside its .PLY
+    with pytest.raises(UserError, match=rf"{tmp_path / 'c' / rels[4]}: frame 2 of {SUBJECTS[0]}/{EXPRESSIONS[1]} again "
+                                        rf"\(also {tmp_path / 'c' / up}\); each frame once"):
+        open_source(cfg(source="coma", root=str(tmp_path / "c")))
+
+
+def test_coma_empty_expression_folder_is_refused(tmp_path):
+    rels = write_coma(tmp_path / "c", frames=2)
+    folder = tmp_path / "c" / SUBJECTS[1] / EXPRESSIONS[0]
+    for r in rels:
+        if r.startswith(f"{SUBJECTS[1]}/{EXPRESSIONS[0]}/"):
+            (tmp_path / "c" / r).unlink()
+    (folder / "._bareteeth.000001.ply").write_bytes(b"\x00\x05\x16\x07")   # a resource fork is not a mesh
+    (folder / "bareteeth.000001.obj").write_text("v 0 0 0\n")                 # nor is another format
+    with pytest.raises(UserError, match=rf"^{folder}: expression folder holds no meshes \(expected bareteeth.<frame>.ply "
+                                        rf"files under dataset.root={tmp_path / 'c'}\); the interpolation split counts "
+                                        r"meshes by position, so restore its meshes or remove the folder$"):
+        open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    (tmp_path / "c" / SUBJECTS[2] / "mouth_up").mkdir()
+    with pytest.raises(UserError, match=rf"^{folder}: .* \(and 1 more: {SUBJECTS[2]}/mouth_up\); "):
+        open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    shutil.rmtree(folder)
+    (tmp_path / "c" / SUBJECTS[2] / "mouth_up").rmdir()
+    (tmp_path / "c" / "__MACOSX" / SUBJECTS[0]).mkdir(parents=True)           # macOS zip leftovers: skipped
+    assert len(open_source(cfg(source="coma", root=str(tmp_path / "c")))) == 10
+
+
+def test_coma_release_coverage(tmp_path):
+    """Subsets of the release's 12 subjects × 12 expressions are allowed, with a warning that lists what
+    is missing; the complete release gets none, and keeps the sorted order."""
+    from data_pipelines.sources.coma import RELEASE_EXPRESSIONS, RELEASE_SUBJECTS
+    from data_pipelines.synthetic.face import EXPRESSIONS as SYNTH_EXPRESSIONS
+
+    assert sorted(SYNTH_EXPRESSIONS) == list(RELEASE_EXPRESSIONS) and len(RELEASE_SUBJECTS) == 12
+    assert SUBJECTS == list(RELEASE_SUBJECTS[:3])
+    V, F = small_template()
+    rels = []
+    for s, subject in enumerate(RELEASE_SUBJECTS):
+        for e, ex in enumerate(RELEASE_EXPRESSIONS[::-1]):    # created out of order
+            rels.append(f"{subject}/{ex}/{ex}.000001.ply")
+            write_ply_file(tmp_path / "full" / rels[-1], coma_mesh(V, s, e, 1), F)
+    src = open_source(cfg(source="coma", root=str(tmp_path / "full")))
+    assert src.ids == sorted(rels) and src.coverage_warning() is None
+    c = src.provenance()["coverage"]
+    assert c["subjects"] == list(RELEASE_SUBJECTS) and c["expressions"] == list(RELEASE_EXPRESSIONS)
+    assert not (c["missing_subjects"] or c["missing_expressions"] or c["missing_sequences"] or c["not_in_release"])
+
+    write_coma(tmp_path / "c", frames=1)
+    shutil.rmtree(tmp_path / "c" / SUBJECTS[1])                           # a whole subject gone
+    shutil.rmtree(tmp_path / "c" / SUBJECTS[2] / "cheeks_in")             # and one sequence
+    src = open_source(cfg(source="coma", root=str(tmp_path / "c")))
+    c = src.coverage()
+    assert c["subjects"] == [SUBJECTS[0], SUBJECTS[2]] and c["expressions"] == EXPRESSIONS
+    assert c["missing_subjects"] == [n for n in RELEASE_SUBJECTS if n not in (SUBJECTS[0], SUBJECTS[2])]
+    assert c["missing_expressions"] == list(RELEASE_EXPRESSIONS[2:]) and c["not_in_release"] == []
+    assert c["missing_sequences"] == [f"{SUBJECTS[2]}/cheeks_in"]
+    assert src.coverage_warning() == (
+        f"dataset.root={tmp_path / 'c'}: not the full COMA release (12 subjects x 12 expressions): missing 10 of 12 "
+        f"subjects {c['missing_subjects']}; missing 10 of 12 expressions {c['missing_expressions']}; missing 1 "
+        f"<subject>/<expression> folder(s) ({SUBJECTS[2]}/cheeks_in) (2 subjects, 2 expressions found, recorded in "
+        "manifest.json provenance.coverage); the interpolation split counts meshes by position, so its test set is "
+        "not the peers'")
+    write_ply_file(tmp_path / "c" / "someone" / "smile" / "smile.000001.ply", V, F)
+    assert "; names not in the release ['someone', 'smile'] (" in open_source(cfg(source="coma", root=str(tmp_path / "c"))).coverage_warning()
+
+
 # ------------------------------------------------------------------------------------------- DFAUST
 
 def dcfg(root, **kw):
@@ -327,6 +409,36 @@ def test_dfaust_bad_inputs(tmp_path):
     c.labels = "???"
     with pytest.raises(UserError, match="dataset.labels is required"):
         open_source(c)
+
+
+def test_dfaust_file_twice_or_key_in_two_files_is_refused(tmp_path):
+    """The same file listed twice (by any name) or one ``<subject>_<sequence>`` in two files would put
+    identical meshes in train and test: refused, naming the file(s), the key and dataset.files."""
+    def dcfg(root, files):
+        return cfg(source="dfaust", kind="body", root=str(root), files=files)
+
+    write_dfaust(tmp_path)
+    write_dfaust(tmp_path, name="registrations_m.hdf5", seqs={"50002_hips": 3, "50007_knees": 4})
+    src = open_source(dcfg(tmp_path, ["registrations_f.hdf5", "registrations_m.hdf5"]))
+    assert len(src) == sum(DFAUST_SEQS.values()) + 7 and src.sequence_names[-2:] == ["50002_hips", "50007_knees"]
+    src.close()
+    f = tmp_path / "registrations_f.hdf5"
+    with pytest.raises(UserError, match=rf"^dataset.files: {f} is listed more than once \('registrations_f.hdf5' twice, "
+                                        r"items 0 and 2\); its meshes would be counted twice and land in both train "
+                                        r"and test: list each file once$"):
+        open_source(dcfg(tmp_path, ["registrations_f.hdf5", "registrations_m.hdf5", "registrations_f.hdf5"]))
+    (tmp_path / "sub").mkdir()
+    (tmp_path / "link.hdf5").symlink_to(f)
+    for other in ("sub/../registrations_f.hdf5", "link.hdf5"):
+        with pytest.raises(UserError, match=rf"^dataset.files: .*{other}.* is listed more than once \('registrations_f."
+                                            rf"hdf5' and '{other}', items 0 and 1\)"):
+            open_source(dcfg(tmp_path, ["registrations_f.hdf5", other]))
+    write_dfaust(tmp_path, name="registrations_m.hdf5", seqs={"50002_hips": 3, "50020_hips": 5})
+    m = tmp_path / "registrations_m.hdf5"
+    with pytest.raises(UserError, match=rf"^{m}: key '50020_hips' is also in {f} \(dataset.files\): one sequence in two "
+                                        r"files would be counted twice and land in both train and test; keep each "
+                                        r"<subject>_<sequence> in one file$"):
+        open_source(dcfg(tmp_path, ["registrations_f.hdf5", "registrations_m.hdf5"]))
 
 
 # ---------------------------------------------------------------------------------------------- npy

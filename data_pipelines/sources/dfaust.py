@@ -2,8 +2,9 @@
 
 Each file holds one dataset per ``<subject>_<sequence>`` stored (V, 3, T) and a shared ``faces``
 dataset (F, 3), 0-based. Meshes are ordered by file (as listed in ``dataset.files``), then by sorted
-key, then by frame; they are read sequence by sequence (hyperslabs of the frame axis), never all at
-once. Sequence = the key; group (extrapolation) = the motion name without the subject prefix.
+key, then by frame (a file listed twice, or a key found in two files, is refused: its meshes would
+land in both train and test); they are read sequence by sequence (hyperslabs of the frame axis),
+never all at once. Sequence = the key; group (extrapolation) = the motion name without the subject prefix.
 Part labels come from ``dataset.labels`` (a .npy of V ints).
 """
 from __future__ import annotations
@@ -47,7 +48,15 @@ class DfaustSource(MeshSource):
             if not p.is_file():
                 raise UserError(f"{p}: DFAUST file not found (dataset.root={root}, dataset.files)")
             files.append(p)
+        seen: dict[Path, int] = {}
+        for i, p in enumerate(files):   # the same file twice (also via a link or ../): its meshes in train and test
+            j = seen.setdefault(p.resolve(), i)
+            if j != i:
+                same = f"{names[j]!r} and {names[i]!r}" if str(names[j]) != str(names[i]) else f"{names[i]!r} twice"
+                raise UserError(f"dataset.files: {p} is listed more than once ({same}, items {j} and {i}); its meshes "
+                                "would be counted twice and land in both train and test: list each file once")
         handles = {}
+        key_file: dict[str, int] = {}   # key → the file it was first found in
         F = None
         seq_loc, seq_names, seq_len = [], [], []
         first_key = None
@@ -69,6 +78,10 @@ class DfaustSource(MeshSource):
                 for k in keys:
                     if not _KEY.match(k):
                         raise UserError(f"{p}: unexpected key {k!r} (expected '<subject>_<sequence>' or 'faces')")
+                    if key_file.setdefault(k, fi) != fi:
+                        raise UserError(f"{p}: key {k!r} is also in {files[key_file[k]]} (dataset.files): one sequence "
+                                        "in two files would be counted twice and land in both train and test; "
+                                        "keep each <subject>_<sequence> in one file")
                     d = h[k]
                     shape = getattr(d, "shape", None)
                     if shape is None or len(shape) != 3 or shape[1] != 3:
