@@ -482,3 +482,15 @@ def test_a_killed_builds_temporary_is_removed_by_the_next_build(tmp_path):
         (out / "manifest.json").write_text("{}")
     assert not stale.exists() and live.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == ["coma-full"]
+
+
+@pytest.mark.parametrize("kind, nominal", [("face", 5023), ("body", 6890)])
+def test_npy_kind_sets_the_nominal_vertex_count(kind, nominal):
+    """dataset=npy: dataset.kind picks the paper dataset whose vertex count scales the SR point counts."""
+    from hydra import compose, initialize_config_dir
+    from hydra.core.global_hydra import GlobalHydra
+
+    GlobalHydra.instance().clear()
+    with initialize_config_dir(str(Path(__file__).resolve().parents[1] / "conf"), version_base=None):
+        cfg = compose("config", overrides=["dataset=npy", f"dataset.kind={kind}"])
+    assert cfg.dataset.nominal_vertices == nominal

@@ -1,7 +1,7 @@
 # Neural3DMM arrays (what the reference code consumes): <root>/train.npy, test.npy (N,V,3) + template.obj.
 name: npy
 source: npy
-kind: face               # face | body (sets the nominal vertex count below accordingly)
+kind: face               # face | body: picks nominal_vertices below (COMA's 5023, DFAUST's 6890)
 size: full
 root: ???
 template: null           # default: <root>/template.obj
@@ -15,4 +15,5 @@ test_expression: null
 val: random              # random (paper) | last (reference code)
 val_size: 100
 parts: null
-nominal_vertices: 5023   # 6890 for body-like data
+nominal_vertices: ${.nominal_by_kind.${.kind}}   # scales the super-resolution point counts
+nominal_by_kind: {face: 5023, body: 6890}
