@@ -79,6 +79,12 @@ def plot_points_curves(df: pd.DataFrame, methods: Sequence[str], stem: Path, tit
     return save_figure(fig, stem)
 
 
+def _status_counts(df: pd.DataFrame) -> str:
+    """``1 failed, 2 missing``: the jobs that are not ok, by status."""
+    counts = df.loc[df["status"] != "ok", "status"].astype(str).value_counts()
+    return ", ".join(f"{n} {status}" for status, n in sorted(counts.items()))
+
+
 def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
                metric: str = "l2_mm_mean") -> list[Path]:
     """Sweep overview: ``metric`` vs the first swept key, one line per combination of the others;
@@ -129,7 +135,8 @@ def plot_sweep(df: pd.DataFrame, swept: Sequence[str], stem: Path, name: str,
     profiles = sorted({str(p) for p in df.get("profile", []) if isinstance(p, str) and p})
     notes = [f"{', '.join(profiles)} profile" if profiles else "", "error bars: 95 % CI over test meshes" if ci_col else ""]
     ax.set_title(f"sweep {name}: {ylabel} per job" + (f" ({'; '.join(n for n in notes if n)})" if any(notes) else "")
-                 + (f"\n({n_missing} of {len(df)} jobs missing metrics.json)" if n_missing else ""), fontsize=9)
+                 + (f"\n({n_missing} of {len(df)} jobs without metrics: {_status_counts(df)})" if n_missing else ""),
+                 fontsize=9)
     ax.grid(alpha=0.3)
     fig.tight_layout()
     return save_figure(fig, stem)

@@ -721,15 +721,18 @@ def _flat_config(d: Mapping[str, Any], prefix: str = "") -> dict:
 
 
 def sweep_job_dirs(sweep_dir: Path) -> list[Path]:
-    """Job folders of a sweep: sub-folders holding metrics.json or .hydra/ (numeric names first).
-    A folder that is itself a job (it has ``.hydra/``) is not a sweep: its ``dvclive/`` (which holds
-    a metrics.json too) and ``checkpoints/`` are not jobs; hidden folders never are."""
+    """Job folders of a sweep: sub-folders holding metrics.json, .hydra/ or the job's outcome file
+    (``job_outcome.json``, benchmarks/sweep_guard.py; numeric names first). A folder that is itself
+    a job (it has ``.hydra/`` or an outcome file) is not a sweep: its ``dvclive/`` (which holds a
+    metrics.json too), ``checkpoints/`` and seed folders are not jobs; hidden folders never are."""
+    from benchmarks.sweep_guard import OUTCOME_FILE
+
     sweep_dir = Path(sweep_dir)
-    if (sweep_dir / ".hydra").is_dir():
+    if (sweep_dir / ".hydra").is_dir() or (sweep_dir / OUTCOME_FILE).is_file():
         return []
     jobs = [p for p in sweep_dir.iterdir()
             if p.is_dir() and not p.name.startswith(".") and p.name not in ("dvclive", "checkpoints")
-            and ((p / "metrics.json").is_file() or (p / ".hydra").is_dir())]
+            and ((p / "metrics.json").is_file() or (p / ".hydra").is_dir() or (p / OUTCOME_FILE).is_file())]
     return sorted(jobs, key=lambda p: (not p.name.isdigit(), int(p.name) if p.name.isdigit() else 0, p.name))
 
 
@@ -738,20 +741,26 @@ def sweep_frame(sweep_dir: Path) -> tuple[pd.DataFrame, list[str]]:
 
     Swept keys come from each job's ``.hydra/overrides.yaml`` (keys whose values differ between
     jobs; ``hydra.*`` overrides are ignored); without overrides files, from the leaves of
-    ``.hydra/config.yaml`` that differ between jobs. Jobs without metrics.json are kept with
-    ``status = missing`` (a sweep may still be running).
+    ``.hydra/config.yaml`` that differ between jobs (a job that failed before Hydra's files were
+    written: from its outcome file). Every job is kept, its ``status`` from ``sweep_job_status``
+    (ok | failed | incomplete | missing) and a failed job's reason in ``error``.
     """
     import json
 
     import yaml
+
+    from benchmarks.sweep_guard import read_outcome
 
     sweep_dir = Path(sweep_dir)
     records, keyed = [], []
     for job in sweep_job_dirs(sweep_dir):
         hydra_dir = job / ".hydra"
         params: dict[str, Any] = {}
-        if (hydra_dir / "overrides.yaml").is_file():
-            for line in yaml.safe_load((hydra_dir / "overrides.yaml").read_text()) or []:
+        outcome = read_outcome(job)
+        if (hydra_dir / "overrides.yaml").is_file() or (outcome and not hydra_dir.is_dir()):
+            lines = (yaml.safe_load((hydra_dir / "overrides.yaml").read_text()) if (hydra_dir / "overrides.yaml").is_file()
+                     else outcome.get("overrides"))
+            for line in lines or []:
                 kv = parse_override(str(line))
                 if kv:
                     params[kv[0]] = kv[1]
@@ -769,9 +778,47 @@ def sweep_frame(sweep_dir: Path) -> tuple[pd.DataFrame, list[str]]:
     for job, params, metrics in records:
         row = {"sweep": sweep_dir.name, "job": job.name}
         row.update({k: params.get(k) for k in keep})
-        row.update(sweep_metric_columns(metrics))
+        status, error = sweep_job_status(job, metrics)
+        row.update(sweep_metric_columns(metrics if status == "ok" else None, status))
+        row["error"] = error
         rows.append(row)
     return _sweep_df(rows), swept
+
+
+def sweep_job_status(job: Path, metrics: Mapping[str, Any] | None) -> tuple[str, str | None]:
+    """A sweep job's status and, when it failed, why (the first line of its error).
+
+    ``ok``: metrics.json (unless run.json says the run failed after it: then it is a stale one);
+    ``failed``: the job's outcome file (benchmarks/sweep_guard.py: the job raised, even before its
+    run.json existed) or its run.json (a seeds job: a seed's) says so; ``incomplete``: run.json says
+    running — killed, or still training — and there are no metrics; ``missing``: none of these
+    (e.g. killed before its run.json was written). A finished run whose rerun failed stays ``ok``
+    (its metrics hold, as its run.json says)."""
+    import json
+
+    from benchmarks.sweep_guard import read_outcome
+
+    def read(path: Path) -> dict:
+        try:
+            rec = json.loads(path.read_text())
+        except (OSError, ValueError):
+            return {}
+        return rec if isinstance(rec, dict) else {}
+
+    job = Path(job)
+    own = read(job / "run.json") if (job / "run.json").is_file() else None
+    runs = [own] if own is not None else [read(p) for p in sorted(job.glob("seed*/run.json"))]
+    if metrics is not None and (own or {}).get("status") != "failed":
+        return "ok", None
+    outcome = read_outcome(job) or {}
+    if outcome.get("status") == "failed":
+        return "failed", outcome.get("error") or None
+    for run in runs:
+        if run.get("status") == "failed":
+            return "failed", run.get("error") or None
+    if any(run.get("status") == "running" for run in runs):
+        return "incomplete", None
+    return MISSING, None
 
 
 def sweep_metric_columns(metrics: Mapping[str, Any] | None, status: str | None = None) -> dict[str, Any]:
@@ -793,7 +840,8 @@ def _sweep_df(rows: list[dict]) -> pd.DataFrame:
     df = pd.DataFrame(rows)
     if len(df):
         df = df.dropna(axis=1, how="all")
-        df = df[[c for c in df.columns if c not in ("profile", "status")] + [c for c in ("profile", "status") if c in df]]
+        last = ("profile", "status", "error")
+        df = df[[c for c in df.columns if c not in last] + [c for c in last if c in df]]
     return df
 
 

@@ -97,3 +97,5 @@ hydra:
   callbacks:
     refuse_other_sweep:   # a multirun into another sweep's folder: refused before multirun.yaml is rewritten
       _target_: benchmarks.sweep_guard.RefuseOtherSweep
+    sweep_outcomes:       # a failed job of a -m sweep: its error shown and recorded (<job>/job_outcome.json), the
+      _target_: benchmarks.sweep_guard.SweepOutcomes   # other jobs run; at the end a summary, exit status 1

@@ -1,7 +1,8 @@
 """Hydra app for the launcher tests: benchmarks.train.train on tiny in-memory data and TinyMethod.
 
 Same config tree (conf/) and the same train() as ``python -m benchmarks.train``; only the data and
-the method are swapped so a sweep runs in seconds without a prepared dataset.
+the method are swapped so a sweep runs in seconds without a prepared dataset. Its errors are
+reported as the real entry point's (``report_user_errors``: a UserError is one ``error:`` line, exit 2).
 """
 from __future__ import annotations
 
@@ -16,9 +17,11 @@ from omegaconf import DictConfig  # noqa: E402
 
 from bench_helpers import tiny_data, tiny_method  # noqa: E402
 from benchmarks.train import train  # noqa: E402
+from data_pipelines.errors import report_user_errors  # noqa: E402
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
+@report_user_errors
 def main(cfg: DictConfig) -> float:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
     return train(cfg, data=tiny_data(), build_method=tiny_method)["l2_mm_mean"]

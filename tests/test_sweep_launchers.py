@@ -130,3 +130,109 @@ def test_sweep_with_seeds_reports_one_row_per_setting(tmp_path):
     df, swept = tables.sweep_frame(sweep)
     assert swept == ["train.lr"] and sorted(df["train.lr"]) == [1e-3, 1e-2]
     assert df["n_seeds"].tolist() == [2, 2] and df["l2_mm_ci95_seeds"].notna().all()
+
+
+# -- a failed job does not end the sweep (benchmarks/sweep_guard.py SweepOutcomes) -------------
+def _sweep(args, cwd, timeout=300, module=False):
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(REPO / "tests")])}
+    env.pop("HYDRA_FULL_ERROR", None)
+    cmd = [sys.executable, *(["-m", "benchmarks.train"] if module else [str(APP)]), *args]
+    return subprocess.run(cmd, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+def _run_json(job: Path) -> dict:
+    return json.loads((job / "run.json").read_text())
+
+
+DIVERGED = "training diverged: loss is nan"
+
+
+@pytest.mark.parametrize("launcher", ["basic", "local_joblib"])
+def test_failed_jobs_do_not_stop_the_sweep(tmp_path, launcher):
+    """Job 0 diverges (a UserError: its one error: line), job 1 raises a plain exception (its
+    traceback), job 2 still runs and finishes; one summary at the end, exit status 1; each failed
+    job's run.json says failed with its error; the sweep table says failed + error, not missing."""
+    from benchmarks import tables
+
+    if launcher != "basic":
+        pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
+    sweep = tmp_path / "sweep"
+    p = _sweep(["-m", "profile=test", "train.epochs=1", "train.lr=1e9,-1,1e-3", f"hydra.sweep.dir={sweep}",
+                *([f"hydra/launcher={launcher}"] if launcher != "basic" else [])], cwd=tmp_path)
+    err = p.stderr
+    assert p.returncode == 1, err[-3000:]
+    assert [line for line in err.splitlines() if line.startswith("error:")] == [
+        line for line in err.splitlines() if line.startswith(f"error: {DIVERGED}")]
+    assert len([line for line in err.splitlines() if line.startswith("error:")]) == 1
+    assert "Traceback" in err and "ValueError: Invalid learning rate: -1" in err
+    assert "Error executing job" not in err              # Hydra's re-raise of the first failure
+    summary = err.strip().splitlines()[-3:]
+    assert summary[0] == f"sweep {sweep}: 3 jobs, 2 failed:", err[-2000:]
+    assert summary[1].startswith(f"  job 0 (train.lr=1000000000.0): {DIVERGED}")
+    assert summary[2] == "  job 1 (train.lr=-1): ValueError: Invalid learning rate: -1.0"
+    run0, run1, run2 = (_run_json(sweep / j) for j in "012")
+    assert run0["status"] == "failed" and DIVERGED in run0["error"]
+    assert run1["status"] == "failed" and run1["error"] == "ValueError: Invalid learning rate: -1.0"
+    assert run2["status"] == "finished" and (sweep / "2" / "metrics.json").is_file()
+    outcomes = [json.loads((sweep / j / "job_outcome.json").read_text()) for j in "012"]
+    assert [o["status"] for o in outcomes] == ["failed", "failed", "finished"]
+    assert [o["job"] for o in outcomes] == [0, 1, 2] and "train.lr=-1" in outcomes[1]["overrides"]
+    df, swept = tables.sweep_frame(sweep)
+    assert swept == ["train.lr"] and list(df.status) == ["failed", "failed", "ok"]
+    assert df.error[0].startswith(DIVERGED) and df.error[1] == "ValueError: Invalid learning rate: -1.0"
+
+
+def test_failed_job_through_submitit_local(tmp_path):
+    pytest.importorskip("submitit")
+    sweep = tmp_path / "sweep"
+    p = _sweep(["-m", "profile=test", "train.epochs=1", "train.lr=1e9,1e-3", "hydra/launcher=local_submitit",
+                "hydra.launcher.timeout_min=5", f"hydra.sweep.dir={sweep}"], cwd=tmp_path)
+    assert p.returncode == 1, p.stderr[-3000:]
+    assert p.stderr.strip().splitlines()[-1].startswith(
+        f"sweep {sweep}: 2 jobs, 1 failed: job 0 (train.lr=1000000000.0): {DIVERGED}")
+    assert _run_json(sweep / "0")["status"] == "failed"
+    assert _run_json(sweep / "1")["status"] == "finished" and (sweep / "1" / "metrics.json").is_file()
+
+
+def test_real_entry_point_sweep_runs_every_job_after_a_diverged_one(tmp_path):
+    """python -m benchmarks.train -m …: the diverged job's sys.exit(2) used to end the sweep there."""
+    from reliability_helpers import write_run_inputs
+
+    write_run_inputs(tmp_path / "data")
+    sweep = tmp_path / "sweep"
+    p = _sweep(["-m", "profile=test", f"paths.data={tmp_path / 'data'}", "train.epochs=1", "train.progress=false",
+                "train.lr=1e9,1e-3", f"hydra.sweep.dir={sweep}"], cwd=tmp_path, module=True)
+    assert p.returncode == 1, p.stderr[-3000:]
+    lines = p.stderr.strip().splitlines()
+    assert [x for x in lines if x.startswith("error:")] and all(x.startswith(f"error: {DIVERGED}")
+                                                                for x in lines if x.startswith("error:"))
+    assert lines[-1].startswith(f"sweep {sweep}: 2 jobs, 1 failed: job 0 (train.lr=1000000000.0): {DIVERGED}")
+    assert _run_json(sweep / "0")["status"] == "failed"
+    assert _run_json(sweep / "1")["status"] == "finished"
+
+
+def test_single_run_failure_is_unchanged(tmp_path):
+    """No -m: a UserError is still one error: line and exit status 2; no outcome file, no summary."""
+    run = tmp_path / "run"
+    p = _sweep(["profile=test", "train.epochs=1", "train.lr=1e9", f"hydra.run.dir={run}"], cwd=tmp_path)
+    assert p.returncode == 2, p.stderr[-3000:]
+    assert p.stderr.strip().splitlines()[-1].startswith(f"error: {DIVERGED}")
+    assert "sweep " not in p.stderr and "Traceback" not in p.stderr
+    assert not (run / "job_outcome.json").exists() and _run_json(run)["status"] == "failed"
+
+
+def test_multirun_start_removes_the_last_runs_outcomes(tmp_path):
+    """The same sweep again: the outcome files of its last run go (a job folder holding nothing
+    else too), so the summary counts this run's jobs only."""
+    from omegaconf import OmegaConf
+
+    from benchmarks.sweep_guard import OUTCOME_FILE, SweepOutcomes
+
+    for job, extra in (("0", "train.log"), ("1", None)):
+        (tmp_path / job).mkdir()
+        (tmp_path / job / OUTCOME_FILE).write_text(json.dumps({"job": int(job), "status": "failed", "error": "x"}))
+        if extra:
+            (tmp_path / job / extra).write_text("log\n")
+    SweepOutcomes().on_multirun_start(OmegaConf.create({"hydra": {"sweep": {"dir": str(tmp_path)}}}))
+    assert not list(tmp_path.rglob(OUTCOME_FILE))
+    assert (tmp_path / "0" / "train.log").is_file() and not (tmp_path / "1").exists()

@@ -273,3 +273,30 @@ def test_multi_seed_runs_report_both_cis():
     assert np.isnan(t1.l2_mm_ci95_seeds.iloc[0]) and t1.n_seeds.iloc[0] == 1
     assert fmt_seeds_ci(t1.l2_mm_ci95_seeds.iloc[0], 1) == "n/a (1 seed)"
     assert fmt_seeds_ci(0.25, 3) == "± 0.250 (3 seeds)"
+
+
+def test_sweep_job_statuses(tmp_path):
+    """failed (run.json or the job's outcome file: its error beside it), incomplete (run.json says
+    running, no metrics), missing (nothing says), ok; a job that failed before anything but its
+    outcome file was written is listed with its overrides."""
+    sweep = tmp_path / "sweep"
+    jobs = {}
+    for i in range(5):
+        jobs[i] = sweep / str(i)
+        if i != 4:
+            (jobs[i] / ".hydra").mkdir(parents=True)
+            (jobs[i] / ".hydra/overrides.yaml").write_text(yaml.safe_dump([f"train.lr=0.00{i + 1}", "profile=test"]))
+    (jobs[0] / "metrics.json").write_text(json.dumps({"l2_mm_mean": 1.0, "profile": "test"}))
+    (jobs[0] / "run.json").write_text(json.dumps({"status": "finished"}))
+    (jobs[1] / "run.json").write_text(json.dumps({"status": "failed", "error": "TrainingDiverged: training diverged"}))
+    (jobs[2] / "run.json").write_text(json.dumps({"status": "running"}))
+    jobs[4].mkdir()
+    (jobs[4] / "job_outcome.json").write_text(json.dumps(
+        {"job": 4, "status": "failed", "error": "data missing", "overrides": ["train.lr=0.005", "profile=test"]}))
+    df, swept = tables.sweep_frame(sweep)
+    assert list(df.job) == ["0", "1", "2", "3", "4"] and swept == ["train.lr"]
+    assert list(df.status) == ["ok", "failed", "incomplete", "missing", "failed"]
+    assert df.error[1] == "TrainingDiverged: training diverged" and df.error[4] == "data missing"
+    assert df["train.lr"][4] == 0.005 and df.error.isna()[[0, 2, 3]].all()
+    assert list(df.columns[-3:]) == ["profile", "status", "error"]
+    assert rep.find_sweeps(tmp_path) == [sweep]
