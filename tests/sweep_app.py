@@ -20,11 +20,33 @@ from benchmarks.train import train  # noqa: E402
 from data_pipelines.errors import report_user_errors  # noqa: E402
 
 
+class PlantedFailure(ValueError):
+    pass
+
+
+def _method_for(cfg: DictConfig):
+    """TinyMethod; with ``+explode_lr=<lr>``, the job whose train.lr is that value raises a plain
+    exception in its first forward (a bug in a method, not a user error)."""
+    if cfg.get("explode_lr") is None or float(cfg.train.lr) != float(cfg.explode_lr):
+        return tiny_method
+
+    def build(c, data):
+        model = tiny_method(c, data)
+
+        def forward(batch):
+            raise PlantedFailure("planted failure in forward")
+
+        model.forward = forward
+        return model
+
+    return build
+
+
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 @report_user_errors
 def main(cfg: DictConfig) -> float:
     sys.path.insert(0, str(Path(__file__).resolve().parent))
-    return train(cfg, data=tiny_data(), build_method=tiny_method)["l2_mm_mean"]
+    return train(cfg, data=tiny_data(), build_method=_method_for(cfg))["l2_mm_mean"]
 
 
 if __name__ == "__main__":

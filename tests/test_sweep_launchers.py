@@ -157,29 +157,29 @@ def test_failed_jobs_do_not_stop_the_sweep(tmp_path, launcher):
     if launcher != "basic":
         pytest.importorskip("hydra_plugins.hydra_joblib_launcher")
     sweep = tmp_path / "sweep"
-    p = _sweep(["-m", "profile=test", "train.epochs=1", "train.lr=1e9,-1,1e-3", f"hydra.sweep.dir={sweep}",
+    p = _sweep(["-m", "profile=test", "train.epochs=1", "train.lr=1e9,2e-3,1e-3", "+explode_lr=2e-3", f"hydra.sweep.dir={sweep}",
                 *([f"hydra/launcher={launcher}"] if launcher != "basic" else [])], cwd=tmp_path)
     err = p.stderr
     assert p.returncode == 1, err[-3000:]
     assert [line for line in err.splitlines() if line.startswith("error:")] == [
         line for line in err.splitlines() if line.startswith(f"error: {DIVERGED}")]
     assert len([line for line in err.splitlines() if line.startswith("error:")]) == 1
-    assert "Traceback" in err and "ValueError: Invalid learning rate: -1" in err
+    assert "Traceback" in err and "PlantedFailure: planted failure in forward" in err
     assert "Error executing job" not in err              # Hydra's re-raise of the first failure
     summary = err.strip().splitlines()[-3:]
     assert summary[0] == f"sweep {sweep}: 3 jobs, 2 failed:", err[-2000:]
     assert summary[1].startswith(f"  job 0 (train.lr=1000000000.0): {DIVERGED}")
-    assert summary[2] == "  job 1 (train.lr=-1): ValueError: Invalid learning rate: -1.0"
+    assert summary[2] == "  job 1 (train.lr=0.002): PlantedFailure: planted failure in forward"
     run0, run1, run2 = (_run_json(sweep / j) for j in "012")
     assert run0["status"] == "failed" and DIVERGED in run0["error"]
-    assert run1["status"] == "failed" and run1["error"] == "ValueError: Invalid learning rate: -1.0"
+    assert run1["status"] == "failed" and run1["error"] == "PlantedFailure: planted failure in forward"
     assert run2["status"] == "finished" and (sweep / "2" / "metrics.json").is_file()
     outcomes = [json.loads((sweep / j / "job_outcome.json").read_text()) for j in "012"]
     assert [o["status"] for o in outcomes] == ["failed", "failed", "finished"]
-    assert [o["job"] for o in outcomes] == [0, 1, 2] and "train.lr=-1" in outcomes[1]["overrides"]
+    assert [o["job"] for o in outcomes] == [0, 1, 2] and "train.lr=0.002" in outcomes[1]["overrides"]
     df, swept = tables.sweep_frame(sweep)
     assert swept == ["train.lr"] and list(df.status) == ["failed", "failed", "ok"]
-    assert df.error[0].startswith(DIVERGED) and df.error[1] == "ValueError: Invalid learning rate: -1.0"
+    assert df.error[0].startswith(DIVERGED) and df.error[1] == "PlantedFailure: planted failure in forward"
 
 
 def test_failed_job_through_submitit_local(tmp_path):
