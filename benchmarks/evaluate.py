@@ -343,12 +343,15 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
         main, repeats = int(cfg.task.points), sr_repeats(cfg)
         by_points, by_points_median, by_points_per_mesh, by_points_repeats = {}, {}, {}, {}
         main_err = main_batches = main_pred = by_part = None
+        main_vertex: list[np.ndarray] = []      # per-vertex errors of every draw at the main size (float32)
         for n in sorted({*map(int, cfg.eval.sr_points), main}):
             errs = []
             for r in range(repeats):
                 err, batches, pred = score(model, bm, X, cfg, n, f"eval {n} pts #{r + 1}/{repeats}", progress, "test", r)
                 errs.append(err)
                 if n == main:
+                    if len(X):
+                        main_vertex.append(M.l2_mm_per_vertex(pred, np.asarray(X, dtype=np.float64)).astype(np.float32))
                     if r == 0:
                         main_batches, main_pred = batches, pred   # timing and the qualitative figure: draw 0
                     if len(X):
@@ -372,10 +375,12 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
             res["l2_mm_by_part"] = {k: v / repeats for k, v in by_part.items()}
     else:
         main_err, main_batches, main_pred = score(model, bm, X, cfg, None, "eval", progress)
+        main_vertex = [M.l2_mm_per_vertex(main_pred, np.asarray(X, dtype=np.float64))] if len(X) else []
         if len(X):
             res["l2_mm_by_part"] = M.l2_mm_by_part(main_pred, np.asarray(X, dtype=np.float64), data.part, part_names)
     res["test_split"] = test_split_id(data)
     res.update(M.summarize_l2(main_err))
+    res.update(M.vertex_stats(main_vertex))
     if out is not None and len(X):
         write_qualitative(Path(out) / "qualitative.npz", main_pred[0], np.asarray(X[0], dtype=np.float64), data.F,
                           int(cfg.task.points) if bm.sr else -1)

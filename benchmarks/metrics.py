@@ -30,6 +30,11 @@ def l2_mm_per_mesh(pred_m, target_m) -> np.ndarray:
 
     ``pred_m``, ``target_m``: (N, V, 3) in metres (numpy or torch).
     """
+    return l2_mm_per_vertex(pred_m, target_m).mean(axis=1)
+
+
+def l2_mm_per_vertex(pred_m, target_m) -> np.ndarray:
+    """The Euclidean error ‖v̂ − v‖₂ of every vertex of every mesh, in mm: (N, V) float64."""
     if isinstance(pred_m, torch.Tensor):
         pred_m = pred_m.detach().to("cpu", torch.float64).numpy()
     if isinstance(target_m, torch.Tensor):
@@ -38,7 +43,19 @@ def l2_mm_per_mesh(pred_m, target_m) -> np.ndarray:
     target_m = np.asarray(target_m, dtype=np.float64)
     if pred_m.shape != target_m.shape or pred_m.ndim != 3 or pred_m.shape[-1] != 3:
         raise ValueError(f"l2_mm_per_mesh: shapes {pred_m.shape} vs {target_m.shape}, expected equal (N, V, 3)")
-    return np.linalg.norm(pred_m - target_m, axis=-1).mean(axis=1) * 1000.0
+    return np.linalg.norm(pred_m - target_m, axis=-1) * 1000.0
+
+
+def vertex_stats(per_vertex_mm, prefix: str = "l2_mm") -> dict:
+    """``<prefix>_vertex_std`` (population) and ``<prefix>_vertex_median`` over all per-vertex errors
+    of all test meshes: the "mean ± std | median" of COMA's computeErrors.py and spiralnet++'s
+    eval_error (their mean is ``<prefix>_mean``), e.g. the COMA paper's 0.845 ± 0.994 mm, median 0.496.
+    ``per_vertex_mm``: an array, or a list of arrays (input draws) pooled."""
+    parts = per_vertex_mm if isinstance(per_vertex_mm, (list, tuple)) else [per_vertex_mm]
+    a = np.concatenate([np.asarray(p, dtype=np.float64).ravel() for p in parts]) if parts else np.zeros(0)
+    if not len(a):
+        return {}
+    return {f"{prefix}_vertex_std": float(a.std()), f"{prefix}_vertex_median": float(np.median(a))}
 
 
 def l2_mm_by_part(pred_m, target_m, part: np.ndarray, names: Sequence[str] | None = None) -> dict[str, float]:

@@ -24,7 +24,8 @@ SR_METHODS = ("sis_local", "sis_wo_fusion", "bci")
 TABLE1_COLUMNS = [
     "dataset", "method", "continuous", "l2_mm", "time_s", "params",
     "paper_l2_mm", "paper_time_s", "paper_params",
-    "l2_mm_ci95", "l2_mm_ci95_seeds", "n_seeds", "converged", "l2_mm_median", "l2_mm_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
+    "l2_mm_ci95", "l2_mm_ci95_seeds", "n_seeds", "converged", "l2_mm_median", "l2_mm_std",
+    "l2_mm_vertex_median", "l2_mm_vertex_std", "dense_l2_mm", "dense_mode", "dense_upsampled_l2_mm",
     "total_params", "n_test", "budget_target", "budget_deviation_pct",
     "paper_dataset", "paper_continuous", "paper_hardware", "profile", "device", "status", "run_dir",
 ]
@@ -160,6 +161,9 @@ def table1_frame(runs: Iterable[Run]) -> pd.DataFrame:
             "converged": m.get("converged"),
             "l2_mm_median": _num(m.get("l2_mm_median")),
             "l2_mm_std": _num(m.get("l2_mm_std")),
+            # over every vertex of every test mesh: COMA's "mean ± std | median" (peers §4.1)
+            "l2_mm_vertex_median": _num(m.get("l2_mm_vertex_median")),
+            "l2_mm_vertex_std": _num(m.get("l2_mm_vertex_std")),
             "dense_l2_mm": _num(m.get("dense_l2_mm")),
             "dense_mode": m.get("dense_mode", ""),
             # the baseline: barycentric upsampling of the method's own template-resolution output

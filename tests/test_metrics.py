@@ -133,3 +133,25 @@ def test_by_part_error_is_the_mean_over_each_parts_vertices():
     assert M.l2_mm_by_part(P, X, part) == pytest.approx({"component0": 1.0, "component7": 2.0})
     whole = M.l2_mm_per_mesh(P, X).mean()           # vertex-weighted average of the parts
     assert whole == pytest.approx((2 * 1.0 + 3 * 2.0) / 5)
+
+
+def test_vertex_stats_follow_comas_convention():
+    """std and median over all per-vertex errors of all meshes (COMA computeErrors.py), pooled over
+    draws; their mean is the mean of the per-mesh means."""
+    from benchmarks import metrics as M
+
+    rng = np.random.default_rng(0)
+    target = rng.normal(size=(4, 10, 3))
+    pred = target + rng.normal(scale=1e-3, size=target.shape)
+    per_vertex = M.l2_mm_per_vertex(pred, target)
+    assert per_vertex.shape == (4, 10)
+    np.testing.assert_allclose(per_vertex, np.linalg.norm(pred - target, axis=-1) * 1000)
+    np.testing.assert_allclose(M.l2_mm_per_mesh(pred, target).mean(), per_vertex.mean())
+    s = M.vertex_stats(per_vertex)
+    assert s["l2_mm_vertex_std"] == pytest.approx(np.std(per_vertex.ravel()))
+    assert s["l2_mm_vertex_median"] == pytest.approx(np.median(per_vertex.ravel()))
+    # a skewed error distribution: the per-vertex median differs from the median of mesh means
+    assert s["l2_mm_vertex_median"] != pytest.approx(float(np.median(per_vertex.mean(1))))
+    pooled = M.vertex_stats([per_vertex[:2], per_vertex[2:]])
+    assert pooled == pytest.approx(s)
+    assert M.vertex_stats([]) == {}

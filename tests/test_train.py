@@ -29,8 +29,8 @@ def test_run_folder_and_metrics_schema(tmp_path, data):
         assert (tmp_path / f).is_file(), f
     on_disk = json.loads((tmp_path / "metrics.json").read_text())
     assert on_disk == json.loads(json.dumps(m))
-    for k in ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "decoder_params", "total_params", "continuous",
-              "test_set_inference_s", "train_s", "dense_l2_mm"):
+    for k in ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "l2_mm_vertex_median", "l2_mm_vertex_std", "decoder_params",
+              "total_params", "continuous", "test_set_inference_s", "train_s", "dense_l2_mm"):
         assert k in m, k
     assert len(m["l2_mm_per_mesh"]) == len(data.splits["test"])
     assert m["profile"] == "test" and m["data"] == "procedural" and m["epochs_trained"] == 3
@@ -277,6 +277,7 @@ def test_sr_inputs_are_paired_per_mesh_and_independent_of_batching(tmp_path, rea
     reps = a["l2_mm_by_points_repeats"]["500"]
     assert len(reps) == 2 and reps[0] != reps[1]                      # two different draws
     assert a["l2_mm_by_points"]["500"] == pytest.approx(sum(reps) / 2)
+    assert a["l2_mm_vertex_median"] > 0 and a["l2_mm_vertex_std"] > 0   # the 2 draws at task.points, pooled
     c = train(compose_cfg(BASE + ov + ["method=bci", "seed=3"], out_dir=tmp_path / "c"), data=real_data)
     assert c["l2_mm_per_mesh_by_points"] != a["l2_mm_per_mesh_by_points"]   # another seed: other subsets
     s = train(compose_cfg(BASE + ov + ["method=sis_local"], out_dir=tmp_path / "s"), data=real_data)
