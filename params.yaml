@@ -55,7 +55,7 @@ params:
 eval:
   batch_size: 64
   checkpoint: best
-  timing_repeats: 3
+  timing_repeats: 5
   timing_warmup: 1
   sr_points:
   - 500

@@ -99,7 +99,7 @@ def _statistics(claim: Claim, rows: pd.DataFrame, cfg: CompareConfig) -> str:
     """What the comparisons alone say about ``claim`` (no seed / convergence gate)."""
     unpaired = rows["verdict"].astype(str).str.startswith("n/a")
     if unpaired.any():
-        return (f"inconclusive: {int(unpaired.sum())} of {len(rows)} comparisons not paired "
+        return (f"inconclusive: {int(unpaired.sum())} of {len(rows)} comparisons without a verdict "
                 f"({rows['verdict'][unpaired].iloc[0][len('n/a: '):]})")
     if claim.expect == "on par":
         on_par = (rows["verdict"] == NO_DIFF) & (rows["rel_diff"].abs() <= cfg.on_par_rel)

@@ -15,7 +15,8 @@ and reports the mean paired difference ``a − b`` (negative = A better) with a 
 
 Verdict: ``A better`` when the bootstrap CI lies below 0, ``B better`` above, else ``no
 significant difference``. Timing (``time_s``, test-set inference) has one value per seed: the
-unit is the timing repeat (timing.json ``inference.repeats_s``), resampled within each run.
+unit is the timing repeat (timing.json ``inference.repeats_s``), resampled within each run; a
+method with fewer than ``MIN_TIMING_REPEATS`` repeats over its seeds gets no timing verdict.
 """
 from __future__ import annotations
 
@@ -34,6 +35,11 @@ from data_pipelines.mesh_io import read_json
 RECONSTRUCTION, SUPER_RESOLUTION = "reconstruction", "super_resolution"
 SR_POINTS = ("500", "1000", "1500")
 A_BETTER, B_BETTER, NO_DIFF = "A better", "B better", "no significant difference"
+#: Fewer timing repeats of a method (over its seeds) than this give no timing verdict (``n/a: …``): the percentile
+#: bootstrap of the median of 3 repeats has a handful of distinct outcomes, and no exact test of 3
+#: repeats against 3 can reach p < 0.05 (Mann–Whitney's smallest two-sided p is 0.1; with 5 against
+#: 5 it is 0.008).
+MIN_TIMING_REPEATS = 5
 
 #: The pairs the paper compares: (task, metric, a, b). Rows whose runs are absent are left out.
 PAIRS: tuple[tuple[str, str, str, str], ...] = (
@@ -267,6 +273,16 @@ def verdict(ci_low: float, ci_high: float) -> str:
     return NO_DIFF
 
 
+def timing_repeats(a: PairedRun, b: PairedRun) -> int | None:
+    """Timing repeats of the method with fewer, over all its seeds (None where a timing.json has none)."""
+    def total(r: PairedRun) -> int | None:
+        counts = [len(((t or {}).get("inference") or {}).get("repeats_s") or []) for t in (r.timing or (None,))]
+        return sum(counts) if counts and min(counts) > 0 else None
+
+    ta, tb = total(a), total(b)
+    return None if ta is None or tb is None else min(ta, tb)
+
+
 def _timing_bootstrap(a: PairedRun, b: PairedRun, cfg: CompareConfig) -> tuple[float, float, float, list[float]]:
     """Inference time: per seed, median of A's repeats − median of B's; repeats resampled within
     each run (and seeds across, when several)."""
@@ -327,9 +343,13 @@ def compare_pair(a: PairedRun, b: PairedRun, metric: str, points: str | None,
         n_subsets = int(a.per_seed[0]["sr_inputs"]["repeats"]) if points is not None else ""
     else:
         raise ValueError(f"unknown metric {metric!r}")
+    v = verdict(lo, hi)
+    reps = timing_repeats(a, b) if metric == "time_s" else None
+    if reps is not None and reps < MIN_TIMING_REPEATS:
+        v = f"n/a: {reps} timing repeats (seeds × eval.timing_repeats), fewer than {MIN_TIMING_REPEATS}"
     return _row(a, b, metric, points, n_meshes=n_meshes, n_seeds=n_seeds, n_subsets=n_subsets, a_mean=a_mean,
                 b_mean=b_mean, mean_diff=mean, ci_low=lo, ci_high=hi,
-                seed_ci95=seed_t_halfwidth(seed_diffs, cfg.level), verdict=verdict(lo, hi))
+                seed_ci95=seed_t_halfwidth(seed_diffs, cfg.level), verdict=v)
 
 
 def _row(a: PairedRun, b: PairedRun, metric: str, points: str | None, **stats: Any) -> dict[str, Any]:

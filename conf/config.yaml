@@ -73,7 +73,7 @@ params:
 eval:
   batch_size: 64
   checkpoint: best        # best | last: which checkpoint evaluate() scores
-  timing_repeats: 3
+  timing_repeats: 5        # ≥ 5 for a timing verdict in the comparisons (benchmarks/comparisons.py MIN_TIMING_REPEATS)
   timing_warmup: 1
   sr_points: [500, 1000, 1500]   # nominal SR input sizes (scaled by V / dataset.nominal_vertices)
   sr_repeats: 4           # SR input draws per test mesh and point count (paired: same for every method)

@@ -104,18 +104,28 @@ def test_bootstrap_is_deterministic():
     assert K.paired_bootstrap(D, 1000, 7) == K.paired_bootstrap(D, 1000, 7)
 
 
-def test_timing_comparison_uses_the_repeats():
+def _timed(method, path, seconds, repeats):
     base = {"dataset": "synth_face", "size": "small", "profile": "quick", "task": "reconstruction", "seed": 2,
-            "n_test": 10, "l2_mm_per_mesh": [1.0] * 10}
-    a = K.PairedRun("synth_face", "small", "quick", "reconstruction", "sis", (2,), "a",
-                    {**base, "test_set_inference_s": 1.0}, ({**base, "test_set_inference_s": 1.0},),
-                    ({"inference": {"repeats_s": [0.99, 1.0, 1.01]}},))
-    b = K.PairedRun("synth_face", "small", "quick", "reconstruction", "tdeform", (2,), "b",
-                    {**base, "test_set_inference_s": 2.0}, ({**base, "test_set_inference_s": 2.0},),
-                    ({"inference": {"repeats_s": [1.98, 2.0, 2.03]}},))
+            "n_test": 10, "l2_mm_per_mesh": [1.0] * 10, "test_set_inference_s": seconds}
+    return K.PairedRun("synth_face", "small", "quick", "reconstruction", method, (2,), path, base, (base,),
+                       ({"inference": {"repeats_s": repeats}},))
+
+
+def test_timing_comparison_uses_the_repeats():
+    a = _timed("sis", "a", 1.0, [0.99, 1.0, 1.01, 0.98, 1.02])
+    b = _timed("tdeform", "b", 2.0, [1.98, 2.0, 2.03, 2.01, 1.99])
     row = K.compare_pair(a, b, "time_s", None, CFG)
     assert row["verdict"] == K.A_BETTER and row["mean_diff"] == pytest.approx(-1.0)
     assert row["points"] == "" and row["metric"] == "time_s"
+
+
+def test_too_few_timing_repeats_give_no_verdict():
+    """3 repeats against 3: the bootstrap CI may exclude 0, but no test of so few can be significant."""
+    a = _timed("sis", "a", 1.0, [0.99, 1.0, 1.01])
+    b = _timed("tdeform", "b", 2.0, [1.98, 2.0, 2.03, 2.01, 1.99])
+    row = K.compare_pair(a, b, "time_s", None, CFG)
+    assert row["ci_high"] < 0          # the interval is still reported
+    assert row["verdict"] == "n/a: 3 timing repeats (seeds × eval.timing_repeats), fewer than 5"
 
 
 # ---------------------------------------------------------------------------------------- bad input
@@ -157,7 +167,7 @@ def test_runs_with_different_seeds_give_an_unpaired_row_not_an_abort():
     assert math.isnan(r["ci_low"]) and math.isnan(r["ci_high"])
     cl = C.claims_frame(df, CFG).set_index("claim")
     assert cl.loc["C6", "statistics"].startswith(f"inconclusive: {len(K.SR_POINTS)} of {len(K.SR_POINTS)} "
-                                                 "comparisons not paired (seeds differ")
+                                                 "comparisons without a verdict (seeds differ")
     with pytest.raises(UserError, match="seeds"):          # compare_pair itself still refuses the pair
         K.compare_pair(a, b, "l2_mm", K.SR_POINTS[0], CFG)
 
