@@ -121,8 +121,9 @@ def _holds_only_logs(out: Path) -> bool:
     return not out.exists() or (out.is_dir() and all(p.is_file() and p.name == "train.log" for p in out.iterdir()))
 
 
-def _remove_run_dir(out: Path) -> None:
-    """Remove a run folder this call made (config + logs only), closing our log handlers into it."""
+def _remove_run_dir(out: Path, cfg: DictConfig | None = None) -> None:
+    """Remove a run folder this call made (config + logs only), closing our log handlers into it,
+    and the empty folders above it up to ``paths.runs`` (or the cwd)."""
     import shutil
 
     for h in list(log.handlers):
@@ -130,8 +131,12 @@ def _remove_run_dir(out: Path) -> None:
             log.removeHandler(h)
             h.close()
     shutil.rmtree(out, ignore_errors=True)
-    # and the folders made for it that are now empty (runs/<profile>/<dataset>/<task>/<method>/), up to the cwd
+    # and the folders made for it that are now empty (runs/<profile>/<dataset>/<task>/<method>/), up to
+    # paths.runs when the run lies under it (it may be outside the cwd), else up to the cwd
     parent, stop = out.resolve().parent, Path.cwd().resolve()
+    runs = Path(str(cfg.paths.runs)).resolve() if cfg is not None and cfg.get("paths") and cfg.paths.get("runs") else None
+    if runs is not None and runs in out.resolve().parents:
+        stop = runs
     for _ in range(4):
         if parent == stop or stop not in parent.parents or not parent.is_dir() or any(parent.iterdir()):
             break
@@ -235,7 +240,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
         ensure_writable_dir(out)
     except UserError:
         if fresh:
-            _remove_run_dir(out)
+            _remove_run_dir(out, cfg)
         raise
     lock = _lock_run_dir(out)       # refused: the folder is the other process's, left as it is
     try:
@@ -276,7 +281,7 @@ def _train_locked(cfg: DictConfig, out: Path, fresh: bool, data, build_method, e
         device, data, model, ctx = setup_run(cfg, out, data, build_method)
     except UserError:
         if fresh:      # refused before anything was trained: leave no run-like folder behind
-            _remove_run_dir(out)
+            _remove_run_dir(out, cfg)
         raise
     finished_before = _status(out) == "finished"
     try:

@@ -569,6 +569,17 @@ def test_cli_user_error_is_one_line_exit_2(tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+def test_refused_run_leaves_no_empty_folders_under_paths_runs_outside_the_cwd(tmp_path):
+    """paths.runs outside the working directory: the run folder and the empty folders made for it
+    (<profile>/<dataset>/<task>/<method>/) are removed up to paths.runs."""
+    runs, cwd = tmp_path / "elsewhere" / "runs", tmp_path / "cwd"
+    cwd.mkdir()
+    r = _cli(cwd, "benchmarks.train", "profile=test", f"paths.data={tmp_path / 'nowhere'}", f"paths.runs={runs}")
+    assert r.returncode == 2, r.stderr
+    assert "prepared dataset not found" in r.stderr
+    assert not runs.exists() or list(runs.iterdir()) == []
+
+
 def test_cli_refused_run_folder_keeps_its_hydra_files(tmp_path):
     """A folder holding another config's run is refused before anything in it is rewritten —
     Hydra's .hydra/ files included (benchmarks.train writes them only once the folder is accepted)."""
