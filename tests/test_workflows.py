@@ -115,3 +115,10 @@ def test_exp_table_is_one_line_per_experiment_and_run():
                                      ["  lrx", "reconstruction/synth_face/sis"]]
     assert body[-1][2:] == ["quick", "2", "2", "0.5", "train.lr=0.01"]
     assert body[0][-1] == "" and len(rows(show, ["l2_mm_mean"], every_run=True)) == 6
+    # a failed and a queued experiment: one row each, saying so (they had blank rows or none)
+    show[1]["experiments"] += [
+        {"name": "q-2", "executor": {"state": "failed"}, "revs": [{"rev": "f00", "data": {"params": {"params.yaml": {"data": test}}}}]},
+        {"name": "q-3", "executor": {"state": "queued"}, "revs": [{"rev": "f01", "data": None}]}]
+    body = rows(show, ["l2_mm_mean"])
+    assert body[-2][:2] == ["  q-2", "(failed: `dvc queue logs q-2`)"] and body[-2][-1] == "train.lr=0.01"
+    assert body[-1][:2] == ["  q-3", "(queued)"]

@@ -32,16 +32,20 @@ def _flat(d: Any, prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def _revs(show: list[dict]) -> Iterable[tuple[str, dict]]:
-    """(label, data) for the workspace, each baseline and its experiments, in ``exp show`` order."""
+def _revs(show: list[dict]) -> Iterable[tuple[str, dict, str]]:
+    """(label, data, state) for the workspace, each baseline and its experiments, in ``exp show``
+    order; state is the experiment's executor state (success, failed, queued, running)."""
     for baseline in show:
         label = "workspace" if baseline.get("rev") == "workspace" else (baseline.get("name") or str(baseline.get("rev"))[:7])
         if baseline.get("data"):
-            yield label, baseline["data"]
+            yield label, baseline["data"], "success"
         for exp in baseline.get("experiments") or []:
+            state = str((exp.get("executor") or {}).get("state") or "success").lower()
             for rev in exp.get("revs") or []:
-                if rev.get("data"):
-                    yield f"  {exp.get('name') or rev.get('rev', '')[:7]}", rev["data"]
+                if rev.get("error") and state == "success":
+                    state = "failed"
+                if rev.get("data") or state != "success":
+                    yield f"  {exp.get('name') or rev.get('rev', '')[:7]}", rev.get("data") or {}, state
 
 
 def overrides_of(params: dict) -> str:
@@ -63,8 +67,12 @@ def rows(show: list[dict], metrics: Sequence[str] = DEFAULT_METRICS, every_run: 
     metrics equal its baseline's are left out unless ``every_run``."""
     base_runs: dict[str, dict] = {}
     out = []
-    for label, data in _revs(show):
+    for label, data, state in _revs(show):
         params = ((data.get("params") or {}).get("params.yaml") or {}).get("data") or {}
+        if state != "success":     # a failed / queued / running experiment: one row saying so
+            out.append([label, f"({state}: `dvc queue logs {label.strip()}`)" if state == "failed" else f"({state})",
+                        "", "", "", *([""] * len(metrics)), overrides_of(params) if params else ""])
+            continue
         runs = {}
         for path, entry in sorted((data.get("metrics") or {}).items()):
             parts = Path(path).parts
