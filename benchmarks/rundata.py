@@ -59,7 +59,9 @@ def nominal_vertices(cfg: DictConfig) -> int:
 def build_commands(cfg: DictConfig) -> dict[str, str]:
     """The commands that build each input of a run (what DVC runs in the pipeline)."""
     prep = str(cfg.paths.prepared)
-    labels = f" labels={prep}/labels.npy" if cfg.dataset.get("parts") else ""
+    # the prepared data's labels (a labelled dataset, or dataset.parts merging them) give the map its parts
+    labelled = cfg.dataset.get("parts") or (Path(prep) / "labels.npy").is_file()
+    labels = f" labels={prep}/labels.npy" if labelled else ""
     from omegaconf import OmegaConf
 
     from data_pipelines.sources import given
