@@ -139,7 +139,7 @@ def check_sphere_map_matches(sph: dict, cfg: DictConfig, sphere_dir: Path, V=Non
                         "paths.sphere, or set sphere_map to what it was built with")
     if V is None:
         return
-    rebuild = _build_hint("parameterize", cfg)
+    rebuild = f"remove {sphere_dir} and {_build_hint('parameterize', cfg)}"     # parameterize writes only a new folder
     if len(sph["sphere"]) != len(V):
         raise UserError(f"{sphere_dir}: sphere map has {len(sph['sphere'])} vertices but the template in {prepared_dir} "
                         f"has {len(V)}; {rebuild}")

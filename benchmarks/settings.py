@@ -33,7 +33,7 @@ SETTINGS: Mapping[str, tuple[bool, float, bool, float | None, bool]] = {
     "eval.timing_warmup": (True, 0, False, None, False),
     "eval.sr_repeats": (True, 1, False, None, False),
     "eval.dense_levels": (True, 0, False, None, False),
-    "eval.dense_max_meshes": (True, 1, False, None, False),
+    "eval.dense_max_meshes": (True, 1, False, None, True),     # null: every test mesh
     "eval.converged.window": (False, 0, True, 1, False),
     "eval.converged.min_rel_improvement": (False, 0, False, None, False),
     "task.points": (True, 1, False, None, False),
@@ -46,8 +46,9 @@ LIST_SETTINGS = {"seeds": "seed", "eval.sr_points": "task.points"}
 def _rule(key: str) -> str:
     integer, low, open_low, high, nullable = SETTINGS[key]
     kind = "an integer" if integer else "a number"
-    low_s = f"{'>' if open_low else '≥'} {low:g}"
-    span = f"{low_s} and ≤ {high:g}" if high is not None else low_s
+    show = (lambda v: str(int(v))) if integer else (lambda v: f"{v:g}")
+    low_s = f"{'>' if open_low else '≥'} {show(low)}"
+    span = f"{low_s} and ≤ {show(high)}" if high is not None else low_s
     return f"{kind} {span}" + (" (or null)" if nullable else "")
 
 

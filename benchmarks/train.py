@@ -230,12 +230,19 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
     """Train (unless the method has nothing to train), evaluate, write metrics.json; return metrics.
     ``evaluate=False`` stops after training (checkpoints written): a parallel seed worker does that,
     and the evaluation, inference timing included, runs afterwards alone (``train_seeds``)."""
-    check_settings(cfg)         # before anything is written (train.epochs=0 would publish an untrained model)
+    out = out_dir(cfg)
+    fresh = _holds_only_logs(out)
+    try:
+        # before anything is written (train.epochs=0 would publish an untrained model); a value from a
+        # config file gets here past the command-line check, into the folder Hydra made: removed
+        check_settings(cfg)
+        check_precision(cfg.train.get("precision", "fp32"))
+    except UserError:
+        if fresh:
+            _remove_run_dir(out, cfg)
+        raise
     if cfg.get("seeds"):
         return train_seeds(cfg, data, build_method)
-    out = out_dir(cfg)
-    check_precision(cfg.train.get("precision", "fp32"))   # before anything is written
-    fresh = _holds_only_logs(out)
     try:
         ensure_writable_dir(out)
     except UserError:

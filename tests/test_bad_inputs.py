@@ -394,6 +394,11 @@ CASES: dict[str, Case] = {
     "far_vertex": Case("prepare (COMA)", "a mesh with one vertex at 1e30",
         lambda t: _coma(t, lambda p: write_ply_file(p, np.where(np.arange(42)[:, None] == 3, 1e30, small_template()[0]), small_template()[1])),
         r"\.ply: field 'vertex' spans [\de+.]+ \(bounding-box diagonal\), more than 10 m"),
+    "template_millimetres": Case("prepare (npy)", "a template.obj in millimetres",
+        lambda t: (write_npy(t / "n"), __import__("trimesh").Trimesh(small_template()[0] * 1000, small_template()[1],
+                   process=False).export(t / "n" / "template.obj"),
+                   (_prepare(t, "dataset=npy", f"dataset.root={t / 'n'}", "dataset.size=full"), [t / "data"]))[2],
+        r"npy: template .*template\.obj: field 'vertex' spans [\d.]+ \(bounding-box diagonal\), more than 10 m"),
     "corrupt_ply": Case("prepare (COMA)", "a .ply file of random bytes",
         lambda t: _coma(t, lambda p: p.write_bytes(np.random.default_rng(0).bytes(500))),
         r"\.ply: not a PLY file \(missing 'ply' magic or 'end_header'\)"),
@@ -433,12 +438,12 @@ CASES: dict[str, Case] = {
         case_sphere_mismatch, r"sphere map has 500 vertices but the template in .* has 540"),
     "sphere_of_another_template": Case("train", "a sphere map whose template_checksum is another template's (same vertex count)",
         case_sphere_of_another_template,
-        r"sphere\.npz: field 'template_checksum' is not the one of the template in .*; build it with "
+        r"sphere\.npz: field 'template_checksum' is not the one of the template in .*; remove .* and build it with "
         r"`python -m data_pipelines\.parameterize"),
     "sphere_of_other_parts": Case("train", "a sphere map whose parts are not the template's (a stale map, built without labels)",
         case_sphere_of_other_parts,
         r"sphere\.npz: field 'part' splits the template into \d+ parts, not into the \d+ connected components of the "
-        r"template in .* \(it has no labels\); build it with `python -m data_pipelines\.parameterize"),
+        r"template in .* \(it has no labels\); remove .*sphere/synth_face-tiny and build it with `python -m data_pipelines\.parameterize"),
     "hierarchy_mismatch": Case("train", "a hierarchy whose checksum is another template's (same vertex count)",
         case_hierarchy_of_another_template,
         r"levels\.json: field 'checksum' is not the one of the template in .*; build it with "

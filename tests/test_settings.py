@@ -77,3 +77,18 @@ def test_in_process_train_refuses_before_writing(tmp_path):
     with pytest.raises(UserError, match="train.lr=-1"):
         train(cfg)
     assert not (tmp_path / "run").exists()
+
+
+def test_a_value_from_a_config_file_is_refused_and_its_run_folder_removed(tmp_path):
+    """+experiment=<file with train.epochs: 0>: past the command-line check, refused in train, and the
+    run folder Hydra made for it (train.log) removed with its empty parents up to paths.runs."""
+    conf = tmp_path / "myconf" / "experiment"
+    conf.mkdir(parents=True)
+    (conf / "bad_epochs.yaml").write_text("# @package _global_\ntrain:\n  epochs: 0\n")
+    runs = tmp_path / "runs"
+    r = subprocess.run([sys.executable, "-m", "benchmarks.train", "+experiment=bad_epochs", "profile=test",
+                        f"hydra.searchpath=[file://{tmp_path / 'myconf'}]", f"paths.runs={runs}",
+                        f"paths.data={tmp_path / 'data'}"], cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert r.stderr.strip().splitlines()[-1] == "error: train.epochs=0: must be an integer ≥ 1"
+    assert not runs.exists() or list(runs.iterdir()) == []

@@ -277,6 +277,10 @@ def test_coma_empty_expression_folder_is_refused(tmp_path):
     shutil.rmtree(folder)
     (tmp_path / "c" / SUBJECTS[2] / "mouth_up").rmdir()
     (tmp_path / "c" / "__MACOSX" / SUBJECTS[0]).mkdir(parents=True)           # macOS zip leftovers: skipped
+    # folders two levels down that are no sequence of the release (a peer's processed arrays): ignored
+    (tmp_path / "c" / "preprocessed" / "points_train").mkdir(parents=True)
+    np.save(tmp_path / "c" / "preprocessed" / "points_train" / "0.npy", np.zeros(3))
+    (tmp_path / "c" / SUBJECTS[0] / "renders").mkdir()
     assert len(open_source(cfg(source="coma", root=str(tmp_path / "c")))) == 10
 
 

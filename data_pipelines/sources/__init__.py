@@ -83,7 +83,8 @@ class MeshSource:
         if len(V) and np.isfinite(V).all():
             extent, far = float(np.linalg.norm(V.max(0) - V.min(0))), float(np.abs(V).max())
             if extent > MAX_EXTENT_M or far > MAX_COORDINATE_M:
-                raise UserError(f"{self.name}: template: {_units_problem(extent, far)}")
+                # template_note names its file: "dataset.template <path>", "first mesh <path>", "template <path>"
+                raise UserError(f"{self.name}: {self.template_note or 'template'}: {_units_problem(extent, far)}")
 
     def describe(self, index: int) -> str:
         """Human-readable location (file / key) of mesh ``index`` for error messages."""

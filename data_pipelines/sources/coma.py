@@ -62,7 +62,9 @@ def _scan(root: Path) -> tuple[list[str], list[Path]]:
                      if not _skipped(f.name) and f.suffix.lower() == ".ply" and f.is_file()]
             if found:
                 rel.extend(found)
-            else:
+            elif expression.name in RELEASE_EXPRESSIONS:
+                # an emptied sequence of the release; other mesh-less folders (a peer's processed/
+                # arrays, renders) are not sequences and are ignored, as the */*/*.ply glob did
                 empty.append(expression)
     return rel, empty
 
