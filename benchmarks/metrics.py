@@ -30,11 +30,16 @@ def l2_mm_per_mesh(pred_m, target_m) -> np.ndarray:
 
     ``pred_m``, ``target_m``: (N, V, 3) in metres (numpy or torch).
     """
-    return l2_mm_per_vertex(pred_m, target_m).mean(axis=1)
+    return _distances_m(pred_m, target_m).mean(axis=1) * 1000.0    # mean, then mm: the published numbers' order
 
 
 def l2_mm_per_vertex(pred_m, target_m) -> np.ndarray:
     """The Euclidean error ‖v̂ − v‖₂ of every vertex of every mesh, in mm: (N, V) float64."""
+    return _distances_m(pred_m, target_m) * 1000.0
+
+
+def _distances_m(pred_m, target_m) -> np.ndarray:
+    """‖v̂ − v‖₂ per vertex, in metres: (N, V) float64; inputs (N, V, 3) numpy or torch."""
     if isinstance(pred_m, torch.Tensor):
         pred_m = pred_m.detach().to("cpu", torch.float64).numpy()
     if isinstance(target_m, torch.Tensor):
@@ -43,7 +48,7 @@ def l2_mm_per_vertex(pred_m, target_m) -> np.ndarray:
     target_m = np.asarray(target_m, dtype=np.float64)
     if pred_m.shape != target_m.shape or pred_m.ndim != 3 or pred_m.shape[-1] != 3:
         raise ValueError(f"l2_mm_per_mesh: shapes {pred_m.shape} vs {target_m.shape}, expected equal (N, V, 3)")
-    return np.linalg.norm(pred_m - target_m, axis=-1) * 1000.0
+    return np.linalg.norm(pred_m - target_m, axis=-1)
 
 
 def vertex_stats(per_vertex_mm, prefix: str = "l2_mm") -> dict:
