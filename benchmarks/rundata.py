@@ -187,8 +187,8 @@ def check_hierarchy_matches(hier_dir: Path, checksum: str, V, F, prepared_dir: P
     want = template_checksum(V, F, meta.get("factors") or (4, 4, 4, 4), int(meta.get("min_vertices") or 16))
     if checksum and checksum != want:
         raise UserError(f"{Path(hier_dir) / 'levels.json'}: field 'checksum' is not the one of the template in "
-                        f"{prepared_dir} (built from another template or algorithm version); "
-                        f"{_build_hint('hierarchy', cfg)}")
+                        f"{prepared_dir} (built from another template or algorithm version); remove {hier_dir} "
+                        f"and {_build_hint('hierarchy', cfg)}")
 
 
 def check_data_present(cfg: DictConfig) -> None:

@@ -446,7 +446,7 @@ CASES: dict[str, Case] = {
         r"template in .* \(it has no labels\); remove .*sphere/synth_face-tiny and build it with `python -m data_pipelines\.parameterize"),
     "hierarchy_mismatch": Case("train", "a hierarchy whose checksum is another template's (same vertex count)",
         case_hierarchy_of_another_template,
-        r"levels\.json: field 'checksum' is not the one of the template in .*; build it with "
+        r"levels\.json: field 'checksum' is not the one of the template in .*; remove .*hierarchy/synth_face-tiny and build it with "
         r"`python -m data_pipelines\.hierarchy"),
     "sphere_map_mismatch": Case("train", "sphere_map=balanced on a sphere map built with map_method auto",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, "sphere_map=balanced")),

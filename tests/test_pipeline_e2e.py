@@ -79,7 +79,9 @@ def test_test_profile_pipeline_fills_both_tables(tmp_path, single_thread):
     comp = pd.read_csv(results / "tables" / "comparisons.csv")
     n_ds = len(matrix["datasets"])
     assert len(comp) == n_ds * (6 + 2 * 3)           # 3 L2 + 3 time pairs; 2 SR pairs × 3 point counts
-    assert set(comp.verdict) <= {"A better", "B better", "no significant difference"}
+    assert set(comp[comp.metric == "l2_mm"].verdict) <= {"A better", "B better", "no significant difference"}
+    # profile=test times 3 repeats: too few for a timing verdict (benchmarks/comparisons.py MIN_TIMING_REPEATS)
+    assert set(comp[comp.metric == "time_s"].verdict) == {"n/a: 3 timing repeats (seeds × eval.timing_repeats), fewer than 5"}
     assert (comp.n_seeds == 1).all() and comp.seed_ci95.isna().all()     # one seed: over-seeds CI n/a
     assert (comp[comp.task == "super_resolution"].n_subsets == 4).all()
     claims = pd.read_csv(results / "claims.csv")
