@@ -502,3 +502,6 @@ def test_publish_metrics_publishes_the_qualitative_input(tmp_path, monkeypatch):
     monkeypatch.setattr(launch, "run_dir", lambda item, cfg: single)
     dst = launch.publish_metrics({"task": "super_resolution", "dataset": "synth_body", "method": "bci"}, None)
     assert sorted(p.name for p in dst.parent.iterdir()) == ["metrics.json", "qualitative.npz", "timing.json"]
+    # published again from a one-seed run: the multi-seed publication's seed<k>/ folders do not stay
+    dst = launch.publish_metrics({"task": "super_resolution", "dataset": "synth_face", "method": "sis_local"}, None)
+    assert sorted(p.name for p in dst.parent.iterdir()) == ["metrics.json", "qualitative.npz", "timing.json"]

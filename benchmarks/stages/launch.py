@@ -48,6 +48,7 @@ import argparse
 import json
 import math
 import shlex
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -409,7 +410,7 @@ REQUIRED_METRICS = ("l2_mm_mean", "l2_mm_median", "l2_mm_std", "l2_mm_per_mesh",
 
 def publish_metrics(item: Mapping[str, str], cfg) -> Path:
     """Check the run's metrics.json and copy it to <paths.results>/runs/<task>/<dataset>/<method>/ (git)."""
-    from data_pipelines.mesh_io import atomic_path
+    from data_pipelines.mesh_io import atomic_dir
 
     src = run_dir(item, cfg) / "metrics.json"
     if not src.is_file():
@@ -419,7 +420,7 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
     absent = [k for k in required if k not in metrics]
     if absent:
         raise UserError(f"{src}: missing field(s) {', '.join(absent)}")
-    dst = results_dir(cfg) / "runs" / item["task"] / item["dataset"] / item["method"] / "metrics.json"
+    dst = published_dir(item, cfg) / "metrics.json"
     # beside metrics.json, what the report needs to regenerate from results/ alone: a multi-seed run's
     # per-seed metrics.json and timing.json (the paired comparisons nest their bootstrap over seeds), a
     # single-seed run's timing.json (the time columns' repeats and device), and for super-resolution
@@ -428,13 +429,19 @@ def publish_metrics(item: Mapping[str, str], cfg) -> Path:
     extra = [Path(f"seed{s}") / name for s in seeds for name in ("metrics.json", "timing.json")] or [Path("timing.json")]
     if item["task"] == "super_resolution":
         extra.append(Path(f"seed{seeds[0]}") / "qualitative.npz" if seeds else Path("qualitative.npz"))
-    for rel in extra:
-        if (src.parent / rel).is_file():
-            with atomic_path(dst.parent / rel) as tmp:
-                tmp.write_bytes((src.parent / rel).read_bytes())
-    with atomic_path(dst) as tmp:
-        tmp.write_bytes(src.read_bytes())
+    # the folder is replaced whole: nothing of an earlier publication (another seed list's seed<k>/) stays
+    with atomic_dir(dst.parent, overwrite=True) as tmp:
+        for rel in extra:
+            if (src.parent / rel).is_file():
+                (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+                (tmp / rel).write_bytes((src.parent / rel).read_bytes())
+        (tmp / "metrics.json").write_bytes(src.read_bytes())
     return dst
+
+
+def published_dir(item: Mapping[str, str], cfg) -> Path:
+    """<paths.results>/runs/<task>/<dataset>/<method>/: what ``publish_metrics`` writes for the item."""
+    return results_dir(cfg) / "runs" / item["task"] / item["dataset"] / item["method"]
 
 
 def publish_params(item: Mapping[str, str], cfg) -> Path:
@@ -591,6 +598,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         prepare_work_dir(work)
         leaf = run_dir(item, cfg).relative_to(out)
         cmd = [*cmd[:-1], f"hydra.run.dir={work / leaf}"]
+        # DVC removed the published metrics.json before running the stage; the files published beside
+        # it (timing.json, seed<k>/) go too, so a failed run leaves no half of an old publication
+        shutil.rmtree(published_dir(item, cfg), ignore_errors=True)
         print(f"launch: training in {work / leaf} (moved to {out} when it ends)", flush=True)
     print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
     rc = subprocess.call(cmd)
