@@ -350,11 +350,10 @@ def evaluate_model(model: torch.nn.Module, data: RunData, cfg: DictConfig, devic
                 err, batches, pred = score(model, bm, X, cfg, n, f"eval {n} pts #{r + 1}/{repeats}", progress, "test", r)
                 errs.append(err)
                 if n == main:
-                    if len(X):
-                        main_vertex.append(M.l2_mm_per_vertex(pred, np.asarray(X, dtype=np.float64)).astype(np.float32))
                     if r == 0:
                         main_batches, main_pred = batches, pred   # timing and the qualitative figure: draw 0
                     if len(X):
+                        main_vertex.append(M.l2_mm_per_vertex(pred, np.asarray(X, dtype=np.float64)).astype(np.float32))
                         bp = M.l2_mm_by_part(pred, np.asarray(X, dtype=np.float64), data.part, part_names)
                         by_part = bp if by_part is None else {k: by_part[k] + bp[k] for k in bp}
             err = np.mean(errs, axis=0)

@@ -152,21 +152,13 @@ def check_sphere_map_matches(sph: dict, cfg: DictConfig, sphere_dir: Path, V=Non
     if labels is not None:
         expected, what = np.asarray(labels, dtype=np.int64), f"the {len(np.unique(labels))} labelled parts of {prepared_dir}"
     else:
-        expected = _components(len(V), F)
+        from data_pipelines.hierarchy import component_labels
+
+        expected = component_labels(F, len(V))
         what = f"the {expected.max() + 1} connected components of the template in {prepared_dir} (it has no labels)"
     if not _same_partition(part, expected):
         raise UserError(f"{path}: field 'part' splits the template into {len(np.unique(part))} parts, not into {what}; "
                         f"{rebuild}")
-
-
-def _components(n: int, F) -> np.ndarray:
-    """Connected component of each of the n vertices over the faces' edges."""
-    import scipy.sparse as sp
-    from scipy.sparse.csgraph import connected_components
-
-    F = np.asarray(F, dtype=np.int64)
-    i, j = np.concatenate([F[:, 0], F[:, 1], F[:, 2]]), np.concatenate([F[:, 1], F[:, 2], F[:, 0]])
-    return connected_components(sp.coo_matrix((np.ones(len(i)), (i, j)), shape=(n, n)), directed=False)[1]
 
 
 def _same_partition(a: np.ndarray, b: np.ndarray) -> bool:

@@ -237,18 +237,14 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
         # config file gets here past the command-line check, into the folder Hydra made: removed
         check_settings(cfg)
         check_precision(cfg.train.get("precision", "fp32"))
+        if not cfg.get("seeds"):
+            ensure_writable_dir(out)
     except UserError:
         if fresh:
             _remove_run_dir(out, cfg)
         raise
     if cfg.get("seeds"):
         return train_seeds(cfg, data, build_method)
-    try:
-        ensure_writable_dir(out)
-    except UserError:
-        if fresh:
-            _remove_run_dir(out, cfg)
-        raise
     lock = _lock_run_dir(out)       # refused: the folder is the other process's, left as it is
     try:
         return _train_locked(cfg, out, fresh, data, build_method, evaluate)

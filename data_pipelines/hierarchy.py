@@ -324,7 +324,8 @@ def down_matrix(kept: np.ndarray, n_fine: int) -> sp.csr_matrix:
     return sp.csr_matrix((np.ones(m), (np.arange(m), kept)), shape=(m, n_fine))
 
 
-def _component_labels(F: np.ndarray, n: int) -> np.ndarray:
+def component_labels(F: np.ndarray, n: int) -> np.ndarray:
+    """Connected component of each of the n vertices over the edges of the faces F."""
     e = np.asarray(F, dtype=np.int64)[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
     g = sp.coo_matrix((np.ones(len(e)), (e[:, 0], e[:, 1])), shape=(n, n))
     return sp.csgraph.connected_components(g, directed=False)[1]
@@ -368,7 +369,7 @@ def up_matrix(V_fine: np.ndarray, kept: np.ndarray, V_coarse: np.ndarray, F_coar
     Fc = np.ascontiguousarray(F_coarse, dtype=np.int64)
     if len(rest):
         if F_fine is not None:
-            lab = _component_labels(F_fine, n)
+            lab = component_labels(F_fine, n)
             face_lab = lab[kept][Fc[:, 0]]
             groups = [(rest[lab[rest] == c], face_lab == c) for c in np.unique(lab[rest])]
         else:
