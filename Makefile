@@ -38,8 +38,8 @@ report: $(STAMP)  ## results/ from the quick profile's runs (runs/quick/, every 
 	$(BIN)/python -m benchmarks.report --runs runs/quick --out results --data data
 study: $(STAMP)  ## the converged study: profile=study, variant=paper (all methods) + reference (SIS family, BCI) → results/study/
 	sh benchmarks/studies/study.sh all
-queue: $(STAMP)  ## run the queued experiments (dvc queue start; waits until a worker runs)
-	$(DVC) queue start
+queue: $(STAMP)  ## run the queued experiments (dvc queue start --wait: returns when they end, exit 1 if one failed)
+	$(DVC) queue start --wait
 # `dvc exp show` lists every composed param (over a thousand columns): this prints one line per
 # experiment × run with profile, seed, epochs, the main metrics and the overrides it was run with.
 exp-show: $(STAMP)  ## readable `dvc exp show` (EXP_SHOW_ARGS='--metrics l2_mm_mean,dense_l2_mm --all')

@@ -298,6 +298,8 @@ from hydra.core.hydra_config import HydraConfig
 @hydra.main(config_path="../conf", config_name="config", version_base=None)
 def main(cfg):
     out = Path(HydraConfig.get().runtime.output_dir)
+    if cfg.train.lr >= 0.5:
+        sys.exit("error: training diverged")
     per_mesh = [0.5, 0.7, 0.6]
     m = {"dataset": cfg.dataset.name, "size": cfg.dataset.size, "method": HydraConfig.get().runtime.choices.method,
          "task": cfg.task.name, "seed": cfg.seed, "l2_mm_mean": 0.6 + cfg.train.lr, "l2_mm_median": 0.6, "l2_mm_std": 0.08, "l2_mm_per_mesh": per_mesh,
@@ -410,36 +412,35 @@ def test_param_change_reruns_train_not_data(fake_pipeline):
 
 @pytest.mark.slow
 def test_queued_dvc_sweep_is_aggregated(fake_pipeline, tmp_path):
-    """`dvc exp run --queue -n <name> -S 'train.lr=a,b' <stage>` + `dvc queue start` → two
-    experiments; `benchmarks.report --dvc-sweep <name>` turns them into sweep_<name>.csv (one row
-    per experiment × run the sweep reran, the swept key as a column)."""
+    """`dvc exp run --queue -n <name> -S 'train.lr=a,b,c' <stage>` + `dvc queue start --wait` →
+    three experiments, the command returning when they end, exit 1 naming the failed one;
+    `benchmarks.report --dvc-sweep <name>` turns them into sweep_<name>.csv (one row per
+    experiment × run the sweep reran, the swept key as a column, the failed one as `failed`)."""
     root, env, _ = fake_pipeline
-    _dvc("exp", "run", "--queue", "-n", "lrq", "-S", "train.lr=0.01,0.0001",
+    _dvc("exp", "run", "--queue", "-n", "lrq", "-S", "train.lr=0.01,0.0001,0.5",
          "train_reconstruction@synth_face-sis", cwd=root, env=env)
     # the venv NOT on PATH (nor activated): the wrapper finds it, and the workers find `dvc`
     bare = {**_no_venv_env(env)}
-    res = subprocess.run(["sh", "benchmarks/stages/dvc", "queue", "start", "-j", "1"], cwd=root, env=bare,
-                         capture_output=True, text=True)
-    assert res.returncode == 0, res.stdout + res.stderr
-    deadline = time.monotonic() + 240
-    while time.monotonic() < deadline:
-        status = _dvc("queue", "status", cwd=root, env=bare).stdout
-        if not any(f"lrq-{i}" in line and ("Queued" in line or "Running" in line)
-                   for line in status.splitlines() for i in (1, 2)):
-            break
-        time.sleep(2)
+    res = subprocess.run(["sh", "benchmarks/stages/dvc", "queue", "start", "-j", "1", "--wait"], cwd=root,
+                         env=bare, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 1, res.stdout + res.stderr
+    assert "queue: 2 of 3 experiment(s) succeeded, 1 failed" in res.stdout, res.stdout
+    failed = [line for line in res.stderr.splitlines() if line.startswith("error: queued experiment")]
+    assert len(failed) == 1 and failed[0].startswith("error: queued experiment lrq-3 (task ") and "failed" in failed[0]
+    status = _dvc("queue", "status", cwd=root, env=bare).stdout
     assert sum("Success" in line and "lrq-" in line for line in status.splitlines()) == 2, status
-    assert "Failed" not in status, status
+    assert sum("Failed" in line and "lrq-3" in line for line in status.splitlines()) == 1, status
     out = tmp_path / "results"
     res = subprocess.run([sys.executable, "-m", "benchmarks.report", "--no-runs", "--dvc-sweep", "lrq",
                           "--out", str(out)], cwd=root, env=env, capture_output=True, text=True)
     assert res.returncode == 0, res.stderr
     import pandas as pd
     df = pd.read_csv(out / "tables" / "sweep_lrq.csv")
-    assert sorted(df["job"].unique()) == ["lrq-1", "lrq-2"]
+    assert sorted(df["job"].unique()) == ["lrq-1", "lrq-2", "lrq-3"]
+    assert df.set_index("job")["status"].to_dict() == {"lrq-1": "ok", "lrq-2": "ok", "lrq-3": "failed"}
+    df = df[df["status"] == "ok"]
     assert sorted(df["train.lr"].unique()) == [0.0001, 0.01]
     assert list(df["run"]) == ["reconstruction/synth_face/sis"] * 2  # the SR run was not a target
-    assert (df["status"] == "ok").all()
     assert df.set_index("train.lr")["l2_mm_mean"].to_dict() == pytest.approx({0.01: 0.61, 0.0001: 0.6001})
     assert (out / "plots" / "sweep_lrq.png").is_file()
     res = subprocess.run([sys.executable, "-m", "benchmarks.report", "--no-runs", "--dvc-sweep", "nope",

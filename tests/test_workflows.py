@@ -91,6 +91,11 @@ def test_queue_status_parsing():
               "4d5e6f7  lrq-2   10:01 AM   Success\n\nWorker status: 0 active, 1 idle\n")
     assert workers_and_queued(status) == (1, 1)
     assert workers_and_queued("No experiment tasks in the queue.\nWorker status: 0 active, 0 idle") == (0, 0)
+    from benchmarks.stages.queue import pending, tasks
+    status += "89abcde  lrq-3   Dec 21, 2026   Failed\n"
+    assert tasks(status) == {"0a1b2c3": ("lrq-1", "Queued"), "4d5e6f7": ("lrq-2", "Success"),
+                             "89abcde": ("lrq-3", "Failed")}
+    assert pending(status) == {"0a1b2c3"}
 
 
 def test_exp_table_is_one_line_per_experiment_and_run():

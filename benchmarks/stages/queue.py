@@ -1,12 +1,14 @@
 """``dvc queue start`` that either gets a worker running or says why not (never a silent hang).
 
-    sh benchmarks/stages/dvc queue start [-j N]      # the wrapper calls this with PATH set
+    sh benchmarks/stages/dvc queue start [-j N] [--wait]      # the wrapper calls this with PATH set
 
 DVC spawns each queue worker as the command ``dvc`` looked up on PATH (and the worker its
 ``dvc exp exec-run``). When PATH has no ``dvc`` the spawn fails inside DVC's daemon and the tasks
 stay ``Queued`` forever with no message. This checks PATH first, starts the workers, then waits
 until ``dvc queue status`` shows a worker (or nothing is queued) and otherwise fails naming the
-cause.
+cause. With ``--wait`` (``make queue``) it then waits until every task it found queued or running
+has ended, prints one line per failed task, and exits 1 if any failed — a queue run is a command
+whose exit status says whether it worked, as ``dvc repro``'s does.
 """
 from __future__ import annotations
 
@@ -36,11 +38,47 @@ def workers_and_queued(status: str) -> tuple[int, int]:
     return workers, queued
 
 
+def tasks(status: str) -> dict[str, tuple[str, str]]:
+    """task id → (name, status) from ``dvc queue status`` output (columns Task, Name, Created, Status;
+    the date in Created may hold spaces, so the name is the second field and the status the last)."""
+    out = {}
+    for line in status.splitlines():
+        fields = line.split()
+        if len(fields) >= 3 and fields[0] != "Task" and re.fullmatch(r"[0-9a-f]{6,40}", fields[0]):
+            out[fields[0]] = (fields[1], fields[-1])
+    return out
+
+
+def pending(status: str) -> set[str]:
+    return {t for t, (_, state) in tasks(status).items() if state in ("Queued", "Running")}
+
+
+def wait_for(task_ids: set[str], poll_s: float = 5.0) -> int:
+    """Wait until none of ``task_ids`` is queued or running; one line per failed one; 1 if any failed."""
+    while True:
+        out = _dvc("queue", "status")
+        status = tasks(out.stdout + out.stderr)
+        if not any(status.get(t, ("", ""))[1] in ("Queued", "Running") for t in task_ids):
+            break
+        time.sleep(poll_s)
+    ended = {t: status.get(t, ("?", "gone")) for t in sorted(task_ids)}
+    failed = sorted((name, t) for t, (name, state) in ended.items() if state != "Success")
+    for name, t in failed:
+        print(f"error: queued experiment {name} (task {t}) {ended[t][1].lower()}: `dvc queue logs {t}`", file=sys.stderr)
+    print(f"queue: {len(ended) - len(failed)} of {len(ended)} experiment(s) succeeded"
+          + (f", {len(failed)} failed" if failed else ""))
+    return 1 if failed else 0
+
+
 def start(argv: Sequence[str], wait_s: float = WAIT_S) -> int:
+    until_done = "--wait" in argv
+    argv = [a for a in argv if a != "--wait"]
     if shutil.which("dvc") is None:
         raise UserError("dvc queue start: DVC starts its queue workers as the command `dvc` on PATH, and PATH "
                         f"has none, so every queued task would stay Queued; run `{WRAPPER}` (puts this "
                         "project's .venv/bin first on PATH) or activate the venv (`. .venv/bin/activate`)")
+    before = _dvc("queue", "status")
+    todo = pending(before.stdout + before.stderr)
     res = subprocess.run([sys.executable, "-m", "dvc", "queue", "start", *argv])
     if res.returncode != 0:
         return res.returncode
@@ -52,7 +90,7 @@ def start(argv: Sequence[str], wait_s: float = WAIT_S) -> int:
         workers, queued = workers_and_queued(status)
         if workers or not queued:
             print(f"queue: {workers} worker(s) running, {queued} task(s) queued; follow with `dvc queue status`")
-            return 0
+            return wait_for(todo) if until_done else 0
         time.sleep(1.0)
     raise UserError(f"dvc queue start: no queue worker came up within {wait_s:.0f} s and the tasks stay Queued "
                     f"(`dvc` on PATH: {shutil.which('dvc')}); see `dvc queue logs <task>` and .dvc/tmp/exps/, "
@@ -62,8 +100,9 @@ def start(argv: Sequence[str], wait_s: float = WAIT_S) -> int:
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="python -m benchmarks.stages.queue", description=__doc__.splitlines()[0])
     ap.add_argument("command", choices=["start"])
+    ap.add_argument("--wait", action="store_true", help="wait until the queued tasks end; exit 1 if one failed")
     args, rest = ap.parse_known_args(argv)
-    return start(rest)
+    return start([*rest, *(["--wait"] if args.wait else [])])
 
 
 if __name__ == "__main__":
