@@ -300,3 +300,14 @@ def test_sweep_job_statuses(tmp_path):
     assert df["train.lr"][4] == 0.005 and df.error.isna()[[0, 2, 3]].all()
     assert list(df.columns[-3:]) == ["profile", "status", "error"]
     assert rep.find_sweeps(tmp_path) == [sweep]
+
+
+def test_profile_label_names_the_data_the_runs_saw():
+    """A report over procedural and real runs says both (it said `real data` for the procedural ones too)."""
+    from benchmarks.tables import profile_label
+
+    both = pd.DataFrame({"profile": ["quick"] * 3, "dataset": ["synth_face", "coma", "coma"],
+                         "data": ["procedural", "real", "real"]})
+    assert profile_label(both) == "quick profile, real and procedural data"
+    assert profile_label(both[:1]) == "quick profile, procedural data"
+    assert profile_label(pd.DataFrame({"profile": ["paper"], "dataset": ["dfaust"]})) == "paper profile, real data"
