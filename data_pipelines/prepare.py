@@ -217,7 +217,7 @@ def check_source_matches(prepared, ds, prepared_dir: Path, hint: str) -> None:
                     got = source.ids[idx] if idx < len(source) else "nothing"
                     refuse("dataset.root", f"source mesh {idx} is {got!r}, prepared as {sid!r}")
         key = "dataset.template" if given(ds, "template") is not None else "dataset.root"
-        if template_checked and source.template_V.shape != prepared.template_V.shape or source.F.shape != prepared.F.shape:
+        if template_checked and (source.template_V.shape != prepared.template_V.shape or source.F.shape != prepared.F.shape):
             refuse(key, f"template ({source.template_note}) of {source.n_vertices} vertices / {len(source.F)} faces, "
                    f"the prepared template.ply's {len(prepared.template_V)} / {len(prepared.F)}")
         for what, a, b in (("faces", source.F, prepared.F), ("vertex coordinates", source.template_V, prepared.template_V)):
