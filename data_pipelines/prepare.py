@@ -55,12 +55,31 @@ class RunningStats:
         return self.mean.astype(np.float32), std.astype(np.float32), int(zero.sum())
 
 
-def select_parts(labels, names: list[str], parts, labels_file=None) -> tuple[np.ndarray | None, list[str]]:
+def _renumbered(labels: np.ndarray, names: list[str]) -> tuple[np.ndarray, list[str]]:
+    """Labels 0..P-1 in the order of their old values, and the names of the ids still used."""
+    used = [int(u) for u in np.unique(labels)]
+    remap = np.full(max(used) + 1, -1, dtype=np.int64)
+    remap[used] = np.arange(len(used))
+    return remap[labels].astype(np.int64), [names[i] for i in used]
+
+
+def select_parts(labels, names: list[str], parts, labels_file=None,
+                 warn: bool = True) -> tuple[np.ndarray | None, list[str]]:
     """Apply ``dataset.parts``: keep the labels when they already have that many parts, or merge
     hands into arms and feet into legs (10 → 6 body parts). Labels are renumbered 0..P-1 in the
-    order of their old values. ``labels_file`` (``dataset.labels``) is named in errors."""
+    order of their old values, also without ``dataset.parts`` (real segmentations skip ids; every
+    later step needs parts 0..P-1, each non-empty). ``labels_file`` (``dataset.labels``) is named in
+    errors and in the warning about unused ids."""
     if parts is None:
-        return labels, names
+        if labels is None:
+            return labels, names
+        used = [int(u) for u in np.unique(labels)]
+        if warn and used != list(range(len(used))):
+            unused = sorted(set(range(max(used) + 1)) - set(used))
+            print(f"warning: dataset.labels{'=' + str(labels_file) if labels_file else ''}: part ids {used} are "
+                  f"renumbered 0..{len(used) - 1} in that order (ids {unused} label no vertex); part names: "
+                  f"{', '.join(names[i] for i in used)}", file=sys.stderr)
+        return _renumbered(labels, names)
     if labels is None:
         # unlabelled templates (COMA, npy): the parts are the connected components, not a choice
         raise UserError(f"dataset.parts={parts}: this dataset's template has no part labels (its parts are "
@@ -88,9 +107,7 @@ def select_parts(labels, names: list[str], parts, labels_file=None) -> tuple[np.
                             "dataset.part_names); use dataset.parts=null to keep them all, or a labels file with "
                             f"{parts} parts")
         labels = merged
-    remap = np.full(max(used) + 1, -1, dtype=np.int64)
-    remap[used] = np.arange(len(used))
-    return remap[labels].astype(np.int64), [names[i] for i in used]
+    return _renumbered(labels, names)
 
 
 def _config_dict(ds) -> dict:
@@ -224,7 +241,7 @@ def check_source_matches(prepared, ds, prepared_dir: Path, hint: str) -> None:
             if template_checked and not np.array_equal(a, b):
                 refuse(key, f"template ({source.template_note}): other {what} than the prepared template.ply")
         if labels_given:
-            labels, _ = select_parts(source.labels, source.part_names, ds.get("parts"), ds.get("labels"))
+            labels, _ = select_parts(source.labels, source.part_names, ds.get("parts"), ds.get("labels"), warn=False)
             if (labels is None) != (prepared.labels is None) or (labels is not None and not np.array_equal(labels, prepared.labels)):
                 refuse("dataset.labels", "its part labels (after dataset.parts) differ from the prepared labels.npy")
         for split in SPLIT_NAMES:

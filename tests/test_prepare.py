@@ -354,6 +354,29 @@ def test_source_check_labels(tmp_path):
 
 
 
+def test_labels_with_unused_ids_are_renumbered(tmp_path, capsys):
+    """A segmentation whose ids skip values ({0, 1, 5}: common in real label files) is prepared as
+    parts 0..P-1 in the order of the old ids, their names kept, with a warning saying so (it went
+    through prepare and parameterize and then failed in training, naming no file)."""
+    write_dfaust(tmp_path / "df")
+    V, _ = small_template()
+    gapped = body_labels(V) % 3
+    gapped[gapped == 2] = 5
+    np.save(tmp_path / "gapped.npy", gapped)
+    args = ("dataset=dfaust", f"dataset.root={tmp_path / 'df'}", "dataset.size=full",
+            "dataset.files=[registrations_f.hdf5]", f"dataset.labels={tmp_path / 'gapped.npy'}", "dataset.parts=null")
+    out = run(tmp_path, *args)
+    err = capsys.readouterr().err
+    assert f"warning: dataset.labels={tmp_path / 'gapped.npy'}: part ids [0, 1, 5] are renumbered 0..2" in err
+    assert "ids [2, 3, 4] label no vertex" in err
+    p = load_prepared(out)
+    want = np.searchsorted([0, 1, 5], gapped)
+    assert np.array_equal(p.labels, want)
+    assert p.manifest["part_names"] == ["part0", "part1", "part5"]
+    _check_source(tmp_path, out, *args)                               # the train-time check agrees, silently
+    assert "warning" not in capsys.readouterr().err
+
+
 # -------------------------------------------------------------------------------------- bad input
 
 def test_bad_inputs_leave_nothing(tmp_path):
