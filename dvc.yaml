@@ -84,6 +84,7 @@ stages:
         - benchmarks/stages/launch.py
         - benchmarks/layout.py
         - benchmarks/params.py
+        - benchmarks/rundata.py    # the rebuild hint of a missing prepared dataset
         - methods
         - data_pipelines/cli.py
         - data_pipelines/errors.py

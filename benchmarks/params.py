@@ -49,8 +49,10 @@ def _template(cfg: DictConfig):
         ds = generate(str(cfg.dataset.name), str(cfg.dataset.size), int(cfg.dataset.get("seed", 0)),
                       **({"parts": int(parts)} if parts else {}))
         return ds.template_V, ds.F, ds.labels, ds.part_names
+    from benchmarks.rundata import dataset_override
+
     raise UserError(f"{prep}: prepared dataset not found (cfg.paths.prepared); build it with "
-                    f"`python -m data_pipelines.prepare dataset={cfg.dataset.name} "
+                    f"`python -m data_pipelines.prepare {dataset_override(cfg)} "
                     f"dataset.size={cfg.dataset.size}`")
 
 

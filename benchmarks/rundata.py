@@ -56,6 +56,23 @@ def nominal_vertices(cfg: DictConfig) -> int:
     return NOMINAL_VERTICES["face"]
 
 
+def dataset_override(cfg: DictConfig) -> str:
+    """``dataset=<config> [dataset.name=<name>]`` that composes this run's dataset again: the dataset
+    config group's choice (Hydra's runtime choice where there is one, else the config whose ``name``
+    is the dataset's, else the one of its source: a renamed npy or COMA dataset is ``dataset=npy
+    dataset.name=<name>``), with ``dataset.name`` where it differs from the config's."""
+    from hydra.core.hydra_config import HydraConfig
+
+    name = str(cfg.dataset.name)
+    group = None
+    if HydraConfig.initialized():
+        group = HydraConfig.get().runtime.choices.get("dataset")
+    if not group:
+        conf = Path(__file__).resolve().parents[1] / "conf" / "dataset"
+        group = name if (conf / f"{name}.yaml").is_file() else str(cfg.dataset.get("source") or name)
+    return f"dataset={group}" + ("" if group == name else f" dataset.name={name}")
+
+
 def build_commands(cfg: DictConfig) -> dict[str, str]:
     """The commands that build each input of a run (what DVC runs in the pipeline)."""
     prep = str(cfg.paths.prepared)
@@ -79,7 +96,7 @@ def build_commands(cfg: DictConfig) -> dict[str, str]:
     smap = str(cfg.get("sphere_map", "auto") or "auto")
     smap = "" if smap == "auto" else f" map_method={smap}"
     return {
-        "prepare": f"python -m data_pipelines.prepare dataset={cfg.dataset.name} dataset.size={cfg.dataset.size}{root}",
+        "prepare": f"python -m data_pipelines.prepare {dataset_override(cfg)} dataset.size={cfg.dataset.size}{root}",
         "parameterize": f"python -m data_pipelines.parameterize mesh={prep}/template.ply out={cfg.paths.sphere}{labels}{smap}",
         "hierarchy": f"python -m data_pipelines.hierarchy mesh={prep}/template.ply out={cfg.paths.hierarchy}",
     }

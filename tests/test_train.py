@@ -218,6 +218,9 @@ def test_build_hint_for_real_data_names_root_labels_and_part_names():
     assert cmds["prepare"].endswith("dataset.root=/d dataset.labels=/d/l.npy")
     assert build_commands(compose_cfg(["dataset=coma", "profile=paper"]))["prepare"].endswith(
         "dataset.root=<download folder>")                  # COMA's labels are optional: not asked for
+    # a renamed npy dataset is composed as dataset=npy dataset.name=<name> (its name is no config)
+    assert build_commands(compose_cfg(["dataset=npy", "dataset.name=lab_ok", "dataset.root=/n"]))["prepare"] == (
+        "python -m data_pipelines.prepare dataset=npy dataset.name=lab_ok dataset.size=small dataset.root=/n")
 
 
 def test_rerunning_a_finished_run_only_re_evaluates(tmp_path, data, caplog):
