@@ -440,13 +440,52 @@ def load_run_weights(model, run: Path, cfg: DictConfig, device, purpose: str) ->
 TRAINING_KEYS = ("epochs_trained", "steps_trained", "best_epoch", "val_l2_mm", "train_s")
 
 
+def write_seed_aggregate(out: Path, seeds: list[int], per_seed: list[dict]) -> dict:
+    """``<out>/metrics.json`` of a multi-seed run: the seeds' metrics combined (means, 95 % t-CIs;
+    ``metrics.aggregate_seeds``), and the first seed's qualitative.npz beside it (the report's
+    qualitative figure)."""
+    from data_pipelines.mesh_io import atomic_path
+
+    agg = M.aggregate_seeds(per_seed)
+    agg["seeds"] = list(seeds)
+    q = Path(out) / f"seed{seeds[0]}" / "qualitative.npz"
+    if q.is_file():
+        with atomic_path(Path(out) / "qualitative.npz") as tmp:
+            tmp.write_bytes(q.read_bytes())
+    agg["seed"] = None
+    save_json(Path(out) / "metrics.json", agg)
+    return agg
+
+
+def refresh_seed_aggregate(out: Path, seed: int) -> Path | None:
+    """After seed ``seed`` of a multi-seed run was re-scored in ``<run>/seed<k>/``: ``<run>/metrics.json``
+    again combines the seeds' files (it kept the old evaluation's numbers, which the report's Table I
+    reads while the comparisons read the seeds' files). Returns the refreshed file, or None (not a seed
+    of a multi-seed run; a seed not yet evaluated leaves the aggregate as it is, with a warning)."""
+    parent = Path(out).parent
+    if Path(out).name != f"seed{int(seed)}" or not (parent / "metrics.json").is_file():
+        return None
+    seeds = read_json(parent / "metrics.json").get("seeds")
+    if not isinstance(seeds, list) or int(seed) not in [int(s) for s in seeds]:
+        return None
+    files = [parent / f"seed{int(s)}" / "metrics.json" for s in seeds]
+    missing = [str(f) for f in files if not f.is_file()]
+    if missing:
+        log.warning("%s: not re-aggregated over seeds %s (%s missing); `python -m benchmarks.train` with "
+                    "seeds=%s re-aggregates", parent / "metrics.json", seeds, ", ".join(missing), seeds)
+        return None
+    write_seed_aggregate(parent, [int(s) for s in seeds], [read_json(f) for f in files])
+    log.info("re-aggregated %s over seeds %s", parent / "metrics.json", seeds)
+    return parent / "metrics.json"
+
+
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
     """Re-score the checkpoint in the run dir; updates metrics.json and timing.json there: the
     evaluation's keys are replaced, what training wrote (epochs, steps, best epoch, validation L2,
     train_s; per-epoch times, precision) is kept."""
     if cfg.get("seeds"):
         raise UserError(f"seeds={list(cfg.seeds)}: evaluate one seed at a time (seed=<k>, one of them); "
-                        "`python -m benchmarks.train` with the same seeds re-aggregates their metrics")
+                        "each re-scored seed updates the run's aggregated metrics.json")
     check_settings(cfg)
     out = out_dir(cfg)
     ensure_writable_dir(out)
@@ -468,6 +507,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)
     log.info("L2 %.4f mm (median %.4f) on %d test meshes", metrics["l2_mm_mean"], metrics["l2_mm_median"], metrics["n_test"])
+    refresh_seed_aggregate(out, int(cfg.seed))
     return metrics
 
 

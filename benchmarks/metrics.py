@@ -129,7 +129,8 @@ def _num_list(x) -> bool:
 
 
 def aggregate_seeds(per_seed: list[dict]) -> dict:
-    """Combine per-seed metrics: numbers → mean + ``*_ci95`` (None for one seed); dicts of numbers →
+    """Combine per-seed metrics: numbers → mean + ``*_ci95`` (None for one seed), an integer all seeds
+    share → itself; dicts of numbers →
     per key; per-mesh lists (also inside dicts) → element-wise mean; ``converged`` → all seeds
     converged; anything else (labels) must agree and is copied (a list of the values if not)."""
     out: dict = {}
@@ -145,6 +146,9 @@ def aggregate_seeds(per_seed: list[dict]) -> dict:
         elif isinstance(v0, (int, float)):
             if key.endswith("_params") or key == "seed":
                 out[key] = v0 if all(v == v0 for v in vals) else vals
+                continue
+            if isinstance(v0, int) and all(type(v) is int and v == v0 for v in vals):
+                out[key] = v0          # a count every seed shares (n_test, budget_target): no mean, no CI
                 continue
             out[key], out[ci_key(key)] = mean_ci95(vals)
         elif isinstance(v0, dict) and all(isinstance(x, (int, float)) for x in v0.values()):

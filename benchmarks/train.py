@@ -38,7 +38,6 @@ import torch
 from omegaconf import DictConfig, OmegaConf
 from tqdm import tqdm
 
-from benchmarks import metrics as M
 from benchmarks.batches import BatchMaker, actual_points
 from benchmarks.curves import LiveCurves, converged_from_config
 from benchmarks.fastpath import check_precision, forward_loss
@@ -53,6 +52,7 @@ from benchmarks.evaluate import (
     progress_enabled,
     score,
     setup_run,
+    write_seed_aggregate,
 )
 from benchmarks.rundata import RunData
 from benchmarks.runtime import (
@@ -548,20 +548,10 @@ def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None)
         if "stopped_after_epoch" in m:
             return m
         per_seed.append(m)
-    agg = M.aggregate_seeds(per_seed)
-    agg["seeds"] = seeds
-    q = out / f"seed{seeds[0]}" / "qualitative.npz"     # the report's qualitative figure: the first seed
-    if q.is_file():
-        from data_pipelines.mesh_io import atomic_path
-
-        with atomic_path(out / "qualitative.npz") as tmp:
-            tmp.write_bytes(q.read_bytes())
-    agg["seed"] = None
     # the job's own .hydra/ (each seed has one too): a sweep's job folder says what it ran; written
     # only now, after every seed's folder check, so another config's saved files are never overwritten
     save_hydra_files(cfg, out)
-    save_json(out / "metrics.json", agg)
-    return agg
+    return write_seed_aggregate(out, seeds, per_seed)
 
 
 @hydra.main(config_path="../conf", config_name="config", version_base=None)

@@ -186,6 +186,16 @@ def test_multi_seed_reports_mean_and_ci(tmp_path, data):
     assert m["l2_mm_mean"] == pytest.approx((a["l2_mm_mean"] + b["l2_mm_mean"]) / 2)
     assert m["l2_mm_mean_ci95"] > 0 and "test_set_inference_ci95_s" in m
     assert json.loads((tmp_path / "metrics.json").read_text())["seeds"] == [2, 3]
+    assert m["n_test"] == a["n_test"] and isinstance(m["n_test"], int) and "n_test_ci95" not in m  # a shared count
+    # one seed re-scored with other settings: the run's aggregate follows (it kept the old numbers)
+    from benchmarks.evaluate import evaluate
+    e = evaluate(compose_cfg(BASE + ["train.epochs=1", "seed=3", "eval.dense_max_meshes=1"], out_dir=tmp_path / "seed3"),
+                 data=data, build_method=tiny_method)
+    assert e["dense_meshes"] == 1 != b["dense_meshes"]
+    agg = json.loads((tmp_path / "metrics.json").read_text())
+    assert agg["seeds"] == [2, 3] and agg["seed"] is None
+    assert agg["dense_l2_mm"] == pytest.approx((a["dense_l2_mm"] + e["dense_l2_mm"]) / 2)
+    assert agg["dense_l2_mm"] != pytest.approx(m["dense_l2_mm"])
 
 
 def test_missing_prepared_data_names_the_build_command(tmp_path):
