@@ -445,6 +445,13 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             batch = bm.make(np.asarray(X[idx]), rng, n_train_pts)
             pred, loss = forward_loss(model, batch, loss_fn, precision, device)   # train.precision (fastpath)
             if not torch.isfinite(loss):
+                if state["steps_done"] == 0 and not bool(torch.isfinite(pred).all()):
+                    # the initial weights already give NaN/Inf: the method's bug, not the learning rate
+                    name = getattr(model, "method_name", type(model).__name__)
+                    raise UserError(f"method {name}: forward(batch) returned NaN or Inf "
+                                    f"({int((~torch.isfinite(pred)).sum())} of {pred.numel()} values) at the first "
+                                    "training step, before any update (its initial weights; not train.lr); "
+                                    "nothing was saved")
                 raise TrainingDiverged(
                     f"training diverged: loss is {loss.item()} at epoch {epoch + 1}, step {step + 1} "
                     f"(train.lr={tc.lr}); nothing was saved for this epoch, best.pt is unchanged"

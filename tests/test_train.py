@@ -128,15 +128,33 @@ def test_schedule_keys_at_their_defaults_keep_earlier_fingerprints():
 
 
 class NanMethod(TinyMethod):
+    """Finite at its first step, NaN from its second on (a run that diverges)."""
+
+    calls = 0
+
+    def forward(self, batch):
+        self.calls += 1
+        return super().forward(batch) * (float("nan") if self.calls > 1 else 1.0)
+
+
+class NanFromTheStart(TinyMethod):
     def forward(self, batch):
         return super().forward(batch) * float("nan")
 
 
 def test_nan_loss_stops_with_a_clear_message_and_no_best(tmp_path, data):
-    with pytest.raises(TrainingDiverged, match="loss is nan at epoch 1"):
+    with pytest.raises(TrainingDiverged, match=r"loss is nan at epoch 1, step 2 \(train.lr="):
         run(tmp_path, data, build=lambda cfg, d: NanMethod(d))
     assert not (tmp_path / "checkpoints" / "best.pt").exists()
     assert not (tmp_path / "metrics.json").exists()
+
+
+def test_nan_from_the_initial_weights_is_the_methods_error_not_the_learning_rates(tmp_path, data):
+    with pytest.raises(UserError, match=r"method .*: forward\(batch\) returned NaN or Inf \(\d+ of \d+ values\) at "
+                                        r"the first training step, before any update \(its initial weights; not train.lr\)"):
+        run(tmp_path, data, build=lambda cfg, d: NanFromTheStart(d))
+    assert not (tmp_path / "checkpoints" / "best.pt").exists() and not (tmp_path / "metrics.json").exists()
+    assert json.loads((tmp_path / "run.json").read_text())["status"] == "failed"
 
 
 def test_failed_run_is_marked_and_replaced_by_another_config(tmp_path, data):
