@@ -50,10 +50,10 @@ def test_non_finite_loss_in_a_later_epoch_keeps_the_earlier_best(tmp_path, value
     # through the entry-point wrapper: one line on stderr, exit status 2, no traceback
     cfg2 = compose_cfg(base, out_dir=tmp_path / "cli")
     with pytest.raises(SystemExit) as exc:
-        report_user_errors(train)(cfg2, data=data, build_method=lambda c, d: BlowsUpAt(d, at=1, value=value))
+        report_user_errors(train)(cfg2, data=data, build_method=lambda c, d: BlowsUpAt(d, at=2, value=value))
     assert exc.value.code == 2
     err = capsys.readouterr().err
-    assert err.startswith(f"error: training diverged: loss is {word} at epoch 1, step 1") and "Traceback" not in err
+    assert err.startswith(f"error: training diverged: loss is {word} at epoch 1, step 2") and "Traceback" not in err
     assert not (tmp_path / "cli" / "checkpoints" / "best.pt").exists()
 
 
