@@ -112,7 +112,14 @@ class MeshMethod(nn.Module):
 
 
 def check_task(model: nn.Module, task: str) -> None:
-    """Refuse a method for a task it does not implement (``tasks``; classes without it: any)."""
+    """Refuse a method for a task it does not implement (``tasks``; classes without it: any), and a
+    module without ``forward`` (a plain ``nn.Module`` with only ``encode``/``decode``: torch's own
+    error would come as a traceback from the first training step)."""
+    if type(model).forward is nn.Module.forward:
+        name = getattr(model, "method_name", type(model).__name__)
+        raise UserError(f"method {name}: {type(model).__module__}.{type(model).__qualname__} has no forward(batch) "
+                        "(→ (B, points, 3)); define it (e.g. `return self.decode(self.encode(batch))`) or subclass "
+                        "methods.base.MeshMethod, which does")
     tasks = getattr(model, "tasks", None)
     if tasks is None or task in tasks:
         return

@@ -417,3 +417,26 @@ def test_a_folder_another_process_trains_in_is_refused_and_left_alone(tmp_path, 
     finally:
         os.close(fd)
     assert run(tmp_path, data)["epochs_trained"] == 3           # once it is free
+
+
+class NoForward(nn.Module):
+    """encode/decode only, as a plain nn.Module: no forward."""
+
+    continuous = False
+
+    def __init__(self, data):
+        super().__init__()
+        self.offset = nn.Parameter(torch.zeros(data.n_vertices, 3))
+
+    def encode(self, batch):
+        return batch["x"].shape[0]
+
+    def decode(self, code, query=None):
+        return self.offset.expand(code, -1, -1)
+
+
+def test_a_method_without_forward_is_refused_by_name(tmp_path, data):
+    with pytest.raises(UserError, match=r"method NoForward: test_train.NoForward has no forward\(batch\) .*subclass "
+                                        r"methods.base.MeshMethod"):
+        run(tmp_path, data, build=lambda cfg, d: NoForward(d))
+    assert not (tmp_path / "metrics.json").exists()
