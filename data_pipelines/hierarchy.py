@@ -56,7 +56,7 @@ import scipy.sparse as sp
 
 from data_pipelines.cli import check_overrides
 from data_pipelines.errors import UserError, report_user_errors
-from data_pipelines.mesh_io import as_mesh_arrays, atomic_dir, save_json, sha256_arrays
+from data_pipelines.mesh_io import as_mesh_arrays, atomic_dir, check_no_repeated_vertex_faces, save_json, sha256_arrays
 
 #: bump when the algorithm changes, so cached hierarchies are rebuilt
 ALGORITHM_VERSION = 2
@@ -107,9 +107,7 @@ def template_checksum(V, F, factors=(4, 4, 4, 4), min_vertices: int = 16) -> str
 # ---------------------------------------------------------------------------------------------
 def _validate(V: np.ndarray, F: np.ndarray, where: str) -> tuple[np.ndarray, np.ndarray]:
     V, F = as_mesh_arrays(V, F, where)
-    deg = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
-    if deg.any():
-        raise UserError(f"{where}: field 'face' has {int(deg.sum())} faces with a repeated vertex, first face {int(np.flatnonzero(deg)[0])}")
+    check_no_repeated_vertex_faces(F, where)
     used = np.zeros(len(V), bool)
     used[F.ravel()] = True
     if not used.all():

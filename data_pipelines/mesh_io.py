@@ -204,10 +204,17 @@ def _reject_polygons(path: Path) -> None:
     except OSError as exc:
         raise UserError(f"{path}: cannot read mesh ({exc.strerror or exc})") from None
     if suffix == ".obj":
+        n_v = sum(1 for ln in lines if ln.startswith(("v ", "v\t")))
         faces = (ln.split() for ln in lines if ln.startswith("f ") or ln.startswith("f\t"))
         for k, tok in enumerate(faces):
             if len(tok) != 4:
                 _not_triangles(str(path), k, len(tok) - 1)
+            for t in tok[1:]:
+                i = t.split("/")[0]
+                # OBJ indices are 1-based (negative: relative to the end, left to the reader)
+                if i.lstrip("-").isdigit() and (int(i) == 0 or int(i) > n_v):
+                    raise UserError(f"{path}: field 'face': face {k} names vertex {i} (OBJ indices are 1-based), "
+                                    f"the file has {n_v} vertices")
         return
     rows = [ln.split("#")[0].split() for ln in lines]
     rows = [r for r in rows if r]
@@ -232,6 +239,18 @@ def check_mesh_arrays(V: np.ndarray, F: np.ndarray, where: str) -> None:
     if F.min() < 0 or F.max() >= len(V):
         off = np.flatnonzero((F < 0).any(1) | (F >= len(V)).any(1))
         raise UserError(f"{where}: field 'face' indexes vertices outside 0..{len(V) - 1} at faces {id_list(off)}")
+
+
+def repeated_vertex_faces(F: np.ndarray) -> np.ndarray:
+    """Rows of F that name a vertex twice (e.g. OBJ ``f 1 1 3``): no triangle, no normal."""
+    F = np.asarray(F)
+    return np.flatnonzero((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2]))
+
+
+def check_no_repeated_vertex_faces(F: np.ndarray, where: str) -> None:
+    deg = repeated_vertex_faces(F)
+    if len(deg):
+        raise UserError(f"{where}: field 'face' has {len(deg)} faces with a repeated vertex, first face {int(deg[0])}")
 
 
 def as_mesh_arrays(V, F, where: str) -> tuple[np.ndarray, np.ndarray]:

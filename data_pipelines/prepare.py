@@ -156,6 +156,8 @@ def prepare(cfg) -> Path:
         labels, part_names = select_parts(source.labels, source.part_names, ds.get("parts"),
                                           ds.get("labels") if source_kind != "synthetic" else None)
         mesh_io.check_mesh_arrays(source.template_V, source.F, f"{source.name} template")
+        # the user's template file, named here: parameterize and hierarchy would name the prepared copy
+        mesh_io.check_no_repeated_vertex_faces(source.F, f"{source.name}: {source.template_note or 'template'}")
         splits = make_splits(source, ds)
         subset = None
         if source_kind != "synthetic":  # real data: tiny/small = strided subsets of the full split

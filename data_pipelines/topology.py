@@ -18,7 +18,7 @@ import scipy.sparse as sp
 from scipy.sparse.csgraph import connected_components
 
 from data_pipelines.errors import UserError
-from data_pipelines.mesh_io import as_mesh_arrays, id_list
+from data_pipelines.mesh_io import as_mesh_arrays, id_list, repeated_vertex_faces
 
 __all__ = ["Part", "split_parts", "boundary_loops", "euler_characteristic", "check_part_topology"]
 
@@ -46,7 +46,8 @@ _ids = id_list
 
 def _degenerate_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Faces with a repeated vertex or (numerically) zero area, relative to the mean edge length."""
-    rep = (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
+    rep = np.zeros(len(F), dtype=bool)
+    rep[repeated_vertex_faces(F)] = True
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     dbl = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     e2 = np.maximum.reduce([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)])

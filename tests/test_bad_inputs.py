@@ -64,6 +64,12 @@ def _coma(tmp: Path, edit=None, *overrides: str):
     return call, [tmp / "data"]
 
 
+def _obj_face(obj: Path, face: str) -> None:
+    """Replace the first face line of an .obj file."""
+    lines = obj.read_text().splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("f "))
+    obj.write_text("\n".join([*lines[:k], face, *lines[k + 1:]]) + "\n")
+
 def _param(tmp: Path, V=None, F=None, raw: bytes | None = None, name="template.ply"):
     from data_pipelines.parameterize import run
 
@@ -399,6 +405,14 @@ CASES: dict[str, Case] = {
                    process=False).export(t / "n" / "template.obj"),
                    (_prepare(t, "dataset=npy", f"dataset.root={t / 'n'}", "dataset.size=full"), [t / "data"]))[2],
         r"npy: template .*template\.obj: field 'vertex' spans [\d.]+ \(bounding-box diagonal\), more than 10 m"),
+    "template_repeated_vertex_face": Case("prepare (npy)", "a template.obj face naming a vertex twice (`f 1 1 3`)",
+        lambda t: (write_npy(t / "n"), _obj_face(t / "n" / "template.obj", "f 1 1 3"),
+                   (_prepare(t, "dataset=npy", f"dataset.root={t / 'n'}", "dataset.size=full"), [t / "data"]))[2],
+        r"npy: template .*template\.obj: field 'face' has 1 faces with a repeated vertex, first face 0"),
+    "obj_face_index_out_of_range": Case("parameterize", "an .obj face naming vertex 9999 of 5",
+        lambda t: (_param(t, name="oob.obj"), (t / "oob.obj").write_text(
+            "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nf 1 2 5\nf 1 2 9999\n"))[0],
+        r"oob\.obj: field 'face': face 1 names vertex 9999 \(OBJ indices are 1-based\), the file has 5 vertices"),
     "corrupt_ply": Case("prepare (COMA)", "a .ply file of random bytes",
         lambda t: _coma(t, lambda p: p.write_bytes(np.random.default_rng(0).bytes(500))),
         r"\.ply: not a PLY file \(missing 'ply' magic or 'end_header'\)"),
