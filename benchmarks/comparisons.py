@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable, Mapping, Sequence
@@ -376,6 +377,13 @@ def comparisons_frame(records: Iterable[PairedRun], cfg: CompareConfig = Compare
     for r in records:
         by_key[(r.task, r.dataset, r.method)] = r
     datasets = list(dict.fromkeys(r.dataset for r in records))
+    for task, metric, ma, mb in cfg.extra_pairs:    # asked for by name: a typo must not vanish silently
+        gone = [m for m in (ma, mb) if not any((task, ds, m) in by_key for ds in datasets)]
+        if gone:
+            print(f"warning: compare.extra_pairs [{task}, {metric}, {ma}, {mb}]: no {task} run of "
+                  f"{' or '.join(gone)} among the runs (methods with {task} runs: "
+                  f"{', '.join(sorted({r.method for r in records if r.task == task})) or 'none'}); no row for it",
+                  file=sys.stderr)
     rows = []
     for ds in datasets:
         for task, metric, ma, mb in pairs:

@@ -282,7 +282,7 @@ def test_converged_rule():
     assert converged([10] * 8 + [9.0, 9.9], window=0.1) is True      # the best was before the window
 
 
-def test_a_users_method_is_compared_with_the_papers_method_and_extra_pairs_are_read():
+def test_a_users_method_is_compared_with_the_papers_method_and_extra_pairs_are_read(capsys):
     rng = np.random.default_rng(11)
     v, w = errors(rng), errors(rng, base=7.0)
     sis, mine = rec("sis_local", [sr_metrics({p: v for p in K.SR_POINTS})]), rec("mine", [sr_metrics({p: w for p in K.SR_POINTS})])
@@ -293,6 +293,12 @@ def test_a_users_method_is_compared_with_the_papers_method_and_extra_pairs_are_r
     cfg = K.CompareConfig.from_mapping({"bootstrap": 2000, "extra_pairs": [["super_resolution", "l2_mm", "mine", "bci"]]})
     df2 = K.comparisons_frame([sis, mine, bci], cfg)
     assert set(df2[df2["a"] == "mine"]["b"]) == {"sis_local", "bci"}
+    assert "warning" not in capsys.readouterr().err
+    # a pair naming a method without runs (a typo): no row, and a warning saying which
+    typo = K.CompareConfig.from_mapping({"extra_pairs": [["super_resolution", "l2_mm", "mine", "bcj"]]})
+    assert len(K.comparisons_frame([sis, mine, bci], typo)) == len(df)
+    assert ("warning: compare.extra_pairs [super_resolution, l2_mm, mine, bcj]: no super_resolution run of bcj "
+            "among the runs (methods with super_resolution runs: bci, mine, sis_local); no row for it") in capsys.readouterr().err
     assert C.claims_frame(df2, cfg).set_index("claim").loc["C6", "statistics"] == C.claims_frame(df, CFG).set_index("claim").loc["C6", "statistics"]
     for bad, match in ((["reconstruction", "l2_mm", "mine"], r"extra_pairs\[0\]: expected \[task, metric"),
                        (["recon", "l2_mm", "mine", "sis"], "task 'recon' is not one of"),
