@@ -283,6 +283,17 @@ def fmt_params_k(value: Any) -> str:
     return MISSING if math.isnan(v) else f"{v / 1000:.0f}K"
 
 
+NOT_IN_PAPER = "–"
+
+
+def fmt_paper(value: Any, params: bool = False) -> str:
+    """A paper column's cell: the paper's value, or ``–`` where the paper has none (a method or
+    dataset of the user's own; ``missing`` is for runs we lack)."""
+    if math.isnan(_num(value)):
+        return NOT_IN_PAPER
+    return fmt_params_k(value) if params else fmt_number(value)
+
+
 def fmt_mean_ci(mean: Any, ci: Any, decimals: int = 3) -> str:
     m, c = _num(mean), _num(ci)
     if math.isnan(m):
@@ -409,7 +420,7 @@ def paper_columns_sentence(datasets: Sequence[str]) -> str:
 
 
 def _paper_header(paper_ds: str) -> str:
-    return f"paper ({paper_ds}, RTX 2080Ti)"
+    return f"paper ({paper_ds}, RTX 2080Ti)" if paper_ds != NOT_IN_PAPER else "paper"
 
 
 def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
@@ -453,7 +464,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
                  fmt_number(r.dense_l2_mm) if r.dense_mode == "decoded" else "n/a",
                  "n/a" if r.status == "ok" and not r.dense_mode else fmt_number(r.dense_upsampled_l2_mm),
                  fmt_number(r.time_s), fmt_int(r.params),
-                 fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params)]
+                 fmt_paper(r.paper_l2_mm), fmt_paper(r.paper_time_s), fmt_paper(r.paper_params, params=True)]
                 for r in block.itertuples()]
         md.append(f"## {ds} (paper: {paper_ds})\n" if paper_ds != "–" else f"## {ds} (not a dataset of the paper)\n")
         md.append(markdown_table(header, rows, "lcrrrrrrrrr"))
@@ -469,7 +480,7 @@ def write_table1(df: pd.DataFrame, out_dir: Path) -> list[Path]:
             tex.append(" & ".join(latex_escape(c) for c in (
                 r.dataset, paper.METHOD_LABELS.get(r.method, r.method), fmt_number(r.continuous),
                 fmt_mean_ci(r.l2_mm, r.l2_mm_ci95), fmt_number(r.time_s), fmt_int(r.params),
-                fmt_number(r.paper_l2_mm), fmt_number(r.paper_time_s), fmt_params_k(r.paper_params),
+                fmt_paper(r.paper_l2_mm), fmt_paper(r.paper_time_s), fmt_paper(r.paper_params, params=True),
             )) + r" \\")
     tex += [r"\bottomrule", r"\end{tabular}", ""]
     missing = df[df["status"] == MISSING]

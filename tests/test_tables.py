@@ -311,3 +311,11 @@ def test_profile_label_names_the_data_the_runs_saw():
     assert profile_label(both) == "quick profile, real and procedural data"
     assert profile_label(both[:1]) == "quick profile, procedural data"
     assert profile_label(pd.DataFrame({"profile": ["paper"], "dataset": ["dfaust"]})) == "paper profile, real data"
+
+
+def test_paper_cells_say_dash_where_the_paper_has_no_value():
+    """A method or dataset of the user's own has no paper value: `–`, not `missing` (which is for our runs)."""
+    from benchmarks.tables import fmt_paper
+
+    assert fmt_paper(float("nan")) == "–" and fmt_paper(None, params=True) == "–"
+    assert fmt_paper(0.179) == "0.179" and fmt_paper(378000, params=True) == "378K"
