@@ -133,12 +133,21 @@ def check_fingerprint(ck: dict, cfg: DictConfig, path: Path) -> None:
         )
 
 
+# identity keys that runs written before them lack: absent from a run's record means "not recorded", not "other data"
+LATER_IDENTITY_KEYS = ("hierarchy",)
+
+
 def data_identity(data: RunData) -> dict[str, str]:
-    """What a run was trained on: the prepared files' sha256 (manifest) and the sphere map's."""
+    """What a run was trained on: the prepared files' sha256 (manifest, verified against the files
+    when loaded), the sphere map's and the hierarchy's (``hierarchy_sha256``)."""
     import hashlib
+
+    from data_pipelines.hierarchy import Hierarchy, hierarchy_sha256
 
     ident = {name: str(sha) for name, sha in sorted((data.manifest.get("files") or {}).items())}
     ident["sphere"] = hashlib.sha256(np.ascontiguousarray(data.sphere, dtype=np.float64).tobytes()).hexdigest()
+    if isinstance(data.hierarchy, Hierarchy):
+        ident["hierarchy"] = hierarchy_sha256(data.hierarchy)
     return ident
 
 
@@ -157,7 +166,8 @@ def check_run_data(out: Path, data: RunData) -> None:
     if not prev:
         return
     now = data_identity(data)
-    differ = sorted(k for k in set(prev) | set(now) if prev.get(k) != now.get(k))
+    differ = sorted(k for k in set(prev) | set(now) if prev.get(k) != now.get(k)
+                    and not (k in LATER_IDENTITY_KEYS and k not in prev))
     if differ:
         raise UserError(f"{out}: holds a run trained on other data ({', '.join(differ)} differ from "
                         f"{data.manifest.get('folder') or 'the prepared dataset'}); choose another "
@@ -502,7 +512,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     trained = {k: previous[k] for k in TRAINING_KEYS if k in previous}   # training's, not the checkpoint's
     metrics = {**labels(cfg, data), **extra, **trained, **res, "eval_s": time.perf_counter() - t0}
     old_timing = read_json(out / "timing.json") if (out / "timing.json").is_file() else {}
-    timing = {**{k: old_timing[k] for k in ("epochs_s", "precision") if k in old_timing}, **timing,
+    timing = {**{k: old_timing[k] for k in ("epochs_s", "train_threads", "precision") if k in old_timing}, **timing,
               "environment": environment_info(device)}
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)

@@ -216,7 +216,9 @@ def load_run_data(cfg: DictConfig) -> RunData:
     from data_pipelines.parameterize import load_sphere
     from data_pipelines.prepared import dense_ground_truth, load_prepared
 
-    prep = load_prepared(prepared_dir)
+    # every file against the manifest's sha256 (a second or so per GB): a file changed in place since
+    # prepare would otherwise train and score silently, under the manifest's hashes in run.json
+    prep = load_prepared(prepared_dir, verify=True)
     check_prepared_matches(getattr(prep, "manifest", {}) or {}, cfg, prepared_dir)
     from data_pipelines.prepare import check_source_matches
 

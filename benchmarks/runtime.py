@@ -171,9 +171,11 @@ def ensure_writable_dir(path: str | os.PathLike, what: str = "results folder") -
 
 
 def save_checkpoint(path: str | os.PathLike, payload: dict) -> None:
-    """``torch.save`` atomically (temporary sibling + rename)."""
-    with atomic_path(path) as tmp:
-        torch.save(payload, tmp)
+    """``torch.save`` atomically (temporary sibling + rename). Saved through a file object: given a
+    path, torch names the archive's records after the (random) temporary file, so identical
+    checkpoints would differ in bytes."""
+    with atomic_path(path) as tmp, open(tmp, "wb") as fh:
+        torch.save(payload, fh)
 
 
 def load_checkpoint(path: str | os.PathLike, map_location: Any = "cpu") -> dict:

@@ -345,6 +345,8 @@ def _train_and_evaluate(model, data: RunData, cfg: DictConfig, device, ctx, out:
     metrics = {**labels(cfg, data), **extra, **res}
     timing["environment"] = environment_info(device)
     timing["epochs_s"] = info.get("epoch_times", [])
+    if info.get("epoch_threads"):   # the training processes' threads (parallel seeds: 1 each), not this one's
+        timing["train_threads"] = sorted(set(int(t) for t in info["epoch_threads"]))
     if info.get("precision"):
         timing["precision"] = info["precision"]     # train.precision as resolved here, with its reason
     save_json(out / "metrics.json", metrics)
@@ -406,7 +408,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
     n_train_pts = actual_points(int(cfg.task.points), data) if bm.sr else None
 
     state = {"epochs_done": 0, "steps_done": 0, "best_val": None, "best_epoch": None, "history": [],
-             "train_s": 0.0, "epoch_times": []}
+             "train_s": 0.0, "epoch_times": [], "epoch_threads": []}
     if last_path.is_file():
         ck = load_checkpoint(last_path, map_location=device)
         check_fingerprint(ck, cfg, last_path)
@@ -422,6 +424,11 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
                 "raise train.epochs or use another hydra.run.dir"
             )
         log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
+        before = sorted(set(state["epoch_threads"]))
+        if before and before != [torch.get_num_threads()]:
+            log.warning("resuming with %d thread(s) a run whose epochs so far trained with %s: torch splits reductions "
+                        "by thread, so it will match neither uninterrupted run (set train.threads to resume alike)",
+                        torch.get_num_threads(), before)
     _write_run_json(out, cfg, "running", data)
     live = LiveCurves(out, state["history"])   # learning curves (DVCLive), replayed from the checkpoint
 
@@ -480,6 +487,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             save_checkpoint(best_path, {"model": model.state_dict(), "epoch": epoch + 1, "val_l2_mm": val, "fingerprint": fp,
                                         "config": config_for_fingerprint(cfg)})
         state["epoch_times"].append(dt)
+        state["epoch_threads"].append(torch.get_num_threads())   # timing.json train_threads: what trained it
         save_checkpoint(last_path, {
             "model": model.state_dict(), "optimizer": opt.state_dict(), "scheduler": sched.state_dict(),
             "rng": rng_state(), "state": state, "fingerprint": fp, "config": config_for_fingerprint(cfg),

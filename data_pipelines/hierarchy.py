@@ -463,6 +463,27 @@ def save_hierarchy(h: Hierarchy, out_dir, *, overwrite: bool = False, factors=(4
         _write(h, Path(tmp), _meta(h, factors, min_vertices))
 
 
+def hierarchy_sha256(h: Hierarchy) -> str:
+    """sha256 of what a run reads from a hierarchy: every level's V, F, neighbours and template ids,
+    and every D/U matrix (CSR indptr, indices, data) — the run's record of the hierarchy it used."""
+    import hashlib
+
+    sha = hashlib.sha256()
+    # canonical dtypes and CSR form: a hierarchy built in memory and the same one loaded hash alike
+    arrays = [np.asarray(a, dtype=np.float64) for a in h.level_V]
+    arrays += [np.asarray(a, dtype=np.int64) for a in (*h.faces, *h.neighbours, *h.template_ids)]
+    for M in [*h.down, *h.up]:
+        M = sp.csr_matrix(M, copy=True)
+        M.sum_duplicates()
+        M.sort_indices()
+        arrays += [M.indptr.astype(np.int64), M.indices.astype(np.int64), M.data.astype(np.float64)]
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        sha.update(f"{a.dtype.str}{a.shape}".encode())
+        sha.update(a.tobytes())
+    return sha.hexdigest()
+
+
 def load_hierarchy(out_dir) -> Hierarchy:
     """Read a directory written by ``save_hierarchy``; ``UserError`` naming the file if broken."""
     out_dir = Path(out_dir)

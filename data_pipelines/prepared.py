@@ -157,7 +157,8 @@ def verify_checksums(root: Path, manifest: dict) -> None:
     for name, digest in (manifest.get("files") or {}).items():
         got = mesh_io.sha256_file(root / name)
         if got != digest:
-            raise UserError(f"{root / name}: sha256 {got[:12]}… does not match manifest field 'files' ({digest[:12]}…); re-run prepare")
+            raise UserError(f"{root / name}: sha256 {got[:12]}… does not match manifest field 'files' ({digest[:12]}…): "
+                            "the file changed after prepare wrote it; re-run prepare")
 
 
 def dense_ground_truth(prepared: PreparedDataset, split: str, face_ids, bary, *, rows=None, chunk: int = 64) -> np.ndarray:

@@ -245,6 +245,32 @@ def case_run_on_other_data(tmp):
     return call, _run_outputs(run)
 
 
+def case_prepared_file_changed(tmp):
+    """A prepared file edited in place after prepare (its manifest sha256 no longer holds)."""
+    from data_pipelines.mesh_io import save_npy
+
+    root = _run_inputs(tmp)
+    prep = next((root / "prepared").iterdir())
+    save_npy(prep / "test.npy", np.load(prep / "test.npy") + np.float32(1e-3))
+    call, out = _train(tmp, data_root=root)
+    return call, _run_outputs(out)
+
+def case_hierarchy_changed_under_a_run(tmp):
+    """A finished run re-scored after its hierarchy was rebuilt differently (one up-sampling weight)."""
+    import scipy.sparse as sp
+
+    from benchmarks.evaluate import evaluate
+
+    run, data = _copy_trained(tmp)
+    other = tmp / "data"
+    shutil.copytree(data, other)
+    up = next((other / "hierarchy").iterdir()) / "up_0.npz"
+    M = sp.load_npz(up).tocsr()
+    M.data[0] += 0.1
+    sp.save_npz(up, M)
+    cfg = compose_cfg(["profile=test", f"paths.data={other}", "train.epochs=1"], out_dir=run)
+    return (lambda: evaluate(cfg)), _run_outputs(run)
+
 def case_sphere_mismatch(tmp):
     from data_pipelines.prepared import save_npz_deterministic
 
@@ -448,6 +474,13 @@ CASES: dict[str, Case] = {
     "missing_prepared": Case("train", "paths.data without a prepared dataset",
         lambda t: (lambda c: (c[0], _run_outputs(c[1])))(_train(t, data_root=t / "empty")),
         r"prepared dataset not found \(cfg\.paths\.prepared\); build it with `python -m data_pipelines\.prepare"),
+    "prepared_file_changed": Case("train", "a prepared test.npy edited in place after prepare",
+        case_prepared_file_changed,
+        r"test\.npy: sha256 [0-9a-f]{12}… does not match manifest field 'files' \([0-9a-f]{12}…\): the file changed "
+        r"after prepare wrote it; re-run prepare"),
+    "hierarchy_changed_under_a_run": Case("evaluate", "a finished run's hierarchy rebuilt with other weights",
+        case_hierarchy_changed_under_a_run,
+        r"run: holds a run trained on other data \(hierarchy differ from .*\); choose another hydra\.run\.dir"),
     "sphere_mismatch": Case("train", "sphere map of 500 vertices for a 540-vertex template",
         case_sphere_mismatch, r"sphere map has 500 vertices but the template in .* has 540"),
     "sphere_of_another_template": Case("train", "a sphere map whose template_checksum is another template's (same vertex count)",

@@ -48,3 +48,5 @@ def test_same_config_and_seed_give_identical_metrics(tmp_path, data, method):
     assert any(k.endswith("_s") for k in ja)          # timing keys exist and were the only ones left out
     if method != "bci":
         assert ja["epochs_trained"] == 2 and ja["steps_trained"] == 4
+        # best.pt holds no times: byte for byte the same file (torch named its records after the temporary file)
+        assert (tmp_path / "a/checkpoints/best.pt").read_bytes() == (tmp_path / "b/checkpoints/best.pt").read_bytes()

@@ -188,3 +188,21 @@ def test_bad_method_outputs_are_one_clear_error_and_leave_a_failed_run(tmp_path,
     assert not (tmp_path / "metrics.json").exists()
     run = json.loads((tmp_path / "run.json").read_text())
     assert run["status"] == "failed" and run["error"].startswith("UserError: method ShapeOrNan")
+
+
+def test_run_data_check_accepts_runs_recorded_before_the_hierarchy_was(tmp_path, monkeypatch):
+    """run.json written before the hierarchy was part of a run's identity lacks it: not recorded, not
+    other data; a recorded one that differs, or another prepared file, is refused."""
+    from benchmarks import evaluate as E
+
+    monkeypatch.setattr(E, "data_identity", lambda data: {"train.npy": "t", "sphere": "s", "hierarchy": "h"})
+    data = type("D", (), {"manifest": {"folder": "data/prepared/x"}})()
+    for prev, ok in (({"train.npy": "t", "sphere": "s"}, True), ({"train.npy": "t", "sphere": "s", "hierarchy": "h"}, True),
+                     ({"train.npy": "t", "sphere": "s", "hierarchy": "g"}, False),
+                     ({"train.npy": "t", "sphere": "s", "labels.npy": "l"}, False)):
+        (tmp_path / "run.json").write_text(json.dumps({"data": prev}))
+        if ok:
+            E.check_run_data(tmp_path, data)
+        else:
+            with pytest.raises(UserError, match="holds a run trained on other data"):
+                E.check_run_data(tmp_path, data)

@@ -204,6 +204,9 @@ def test_save_load_roundtrip(tmp_path):
         np.testing.assert_array_equal(a, b)
     for a, b in zip(h.down + h.up, g.down + g.up):
         assert (a != b).nnz == 0
+    assert H.hierarchy_sha256(g) == H.hierarchy_sha256(h)      # a run's record: built or loaded alike
+    g.up[0].data[0] += 0.1
+    assert H.hierarchy_sha256(g) != H.hierarchy_sha256(h)
     meta = json.loads((tmp_path / "h" / "levels.json").read_text())
     assert meta["vertices"] == [600, 150, 38] and meta["faces"] == [len(f) for f in h.faces]
     with pytest.raises(UserError, match="levels.json"):

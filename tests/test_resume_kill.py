@@ -76,8 +76,8 @@ def test_checkpoint_and_metrics_writes_are_atomic(tmp_path, monkeypatch):
 
     def half_then_crash(obj, f, *a, **k):
         real_save(obj, f, *a, **k)
-        with open(f, "r+b") as fh:
-            fh.truncate(10)
+        f.flush()
+        f.truncate(10)          # save_checkpoint writes through a file object
         raise KeyboardInterrupt("killed while writing")
 
     monkeypatch.setattr(torch, "save", half_then_crash)

@@ -440,3 +440,17 @@ def test_a_method_without_forward_is_refused_by_name(tmp_path, data):
                                         r"methods.base.MeshMethod"):
         run(tmp_path, data, build=lambda cfg, d: NoForward(d))
     assert not (tmp_path / "metrics.json").exists()
+
+
+def test_training_threads_are_recorded_and_a_resume_with_others_warns(tmp_path, data, caplog):
+    """timing.json says which thread counts trained the run (parallel seeds train at 1 each, while the
+    evaluating process has more); resuming with another count, which changes the numbers, warns."""
+    before = torch.get_num_threads()
+    try:
+        run(tmp_path, data, ["train.threads=1", "train.epochs=2", "train.stop_after_epoch=1"])
+        with caplog.at_level("WARNING"):
+            run(tmp_path, data, ["train.threads=2", "train.epochs=2", "train.stop_after_epoch=1"])
+        assert "resuming with 2 thread(s) a run whose epochs so far trained with [1]" in caplog.text
+        assert json.loads((tmp_path / "timing.json").read_text())["train_threads"] == [1, 2]
+    finally:
+        torch.set_num_threads(before)
