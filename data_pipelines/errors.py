@@ -41,7 +41,9 @@ def _in_reported_sweep_job() -> bool:
 
 def report_user_errors(fn: Callable[..., T]) -> Callable[..., T]:
     """Decorate an entry-point function: a ``UserError`` becomes ``error: <msg>`` + exit 2
-    (in a job of a ``-m`` sweep it is raised on: the sweep reports it and runs the other jobs)."""
+    (in a job of a ``-m`` sweep it is raised on: the sweep reports it and runs the other jobs);
+    Ctrl-C becomes one line + exit 130 (what was written is whole: every output is written atomically,
+    and a training run resumes from its last epoch when the same command runs again)."""
 
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
@@ -52,5 +54,11 @@ def report_user_errors(fn: Callable[..., T]) -> Callable[..., T]:
                 raise
             print(f"error: {exc}", file=sys.stderr)
             sys.exit(2)
+        except KeyboardInterrupt:
+            if _in_reported_sweep_job():
+                raise
+            print("interrupted: outputs already written are complete (atomic writes); the same command "
+                  "resumes a training run from its last finished epoch", file=sys.stderr)
+            sys.exit(130)
 
     return wrapper

@@ -127,3 +127,17 @@ def test_exp_table_is_one_line_per_experiment_and_run():
     body = rows(show, ["l2_mm_mean"])
     assert body[-2][:2] == ["  q-2", "(failed: `dvc queue logs q-2`)"] and body[-2][-1] == "train.lr=0.01"
     assert body[-1][:2] == ["  q-3", "(queued)"]
+
+
+def test_ctrl_c_at_an_entry_point_is_one_line_and_exit_130(capsys):
+    """Ctrl-C: no traceback, exit status 130, and what the user can rely on (atomic outputs, resume)."""
+    from data_pipelines.errors import report_user_errors
+
+    def interrupted():
+        raise KeyboardInterrupt
+
+    with pytest.raises(SystemExit) as exc:
+        report_user_errors(interrupted)()
+    assert exc.value.code == 130
+    err = capsys.readouterr().err
+    assert err.startswith("interrupted: ") and "resumes a training run" in err and len(err.splitlines()) == 1
