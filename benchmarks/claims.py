@@ -132,7 +132,9 @@ def claims_frame(comparisons: pd.DataFrame, cfg: CompareConfig = CompareConfig()
         have = {(r.dataset, r.b, str(r.points)) for r in sel.itertuples()}
         missing = [f"{ds}/{b}{'@' + p if p else ''}" for ds, b, p in needed if (ds, b, p) not in have]
         profiles = sorted({p for p in sel["profile"] if p})
-        seeds = sorted({int(n) for n in sel["n_seeds"]})
+        # rows of runs trained with different seeds have no seed count of their own: their statistics say so
+        paired = sel[~sel["verdict"].astype(str).str.startswith("n/a: seeds differ")]
+        seeds = sorted({int(n) for n in paired["n_seeds"]})
         runs_conv = {}
         for r in sel.itertuples():
             runs_conv[(r.dataset, r.a)] = r.a_converged

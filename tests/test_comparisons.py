@@ -168,6 +168,7 @@ def test_runs_with_different_seeds_give_an_unpaired_row_not_an_abort():
     cl = C.claims_frame(df, CFG).set_index("claim")
     assert cl.loc["C6", "statistics"].startswith(f"inconclusive: {len(K.SR_POINTS)} of {len(K.SR_POINTS)} "
                                                  "comparisons without a verdict (seeds differ")
+    assert "single seed" not in cl.loc["C6", "verdict"]          # the seeds differ; neither run has one seed only
     with pytest.raises(UserError, match="seeds"):          # compare_pair itself still refuses the pair
         K.compare_pair(a, b, "l2_mm", K.SR_POINTS[0], CFG)
 
