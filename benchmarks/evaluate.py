@@ -479,14 +479,39 @@ def refresh_seed_aggregate(out: Path, seed: int) -> Path | None:
     if not isinstance(seeds, list) or int(seed) not in [int(s) for s in seeds]:
         return None
     files = [parent / f"seed{int(s)}" / "metrics.json" for s in seeds]
+    hint = f"re-score every seed alike, or `python -m benchmarks.train` with seeds={list(seeds)} re-aggregates"
     missing = [str(f) for f in files if not f.is_file()]
     if missing:
-        log.warning("%s: not re-aggregated over seeds %s (%s missing); `python -m benchmarks.train` with "
-                    "seeds=%s re-aggregates", parent / "metrics.json", seeds, ", ".join(missing), seeds)
+        log.warning("%s: not re-aggregated over seeds %s (%s missing); %s", parent / "metrics.json", seeds,
+                    ", ".join(missing), hint)
         return None
-    write_seed_aggregate(parent, [int(s) for s in seeds], [read_json(f) for f in files])
+    # the seeds' last evaluation settings (run.json `eval`): a mean over seeds scored differently means nothing
+    evals = [(read_json(f.parent / "run.json") if (f.parent / "run.json").is_file() else {}).get("eval") for f in files]
+    if any(e is None for e in evals) or any(e != evals[0] for e in evals):
+        differ = sorted({k for e in evals if e for k in e if any((x or {}).get(k) != e.get(k) for x in evals)})
+        log.warning("%s: not re-aggregated: seeds %s were last scored with different evaluation settings (%s); %s",
+                    parent / "metrics.json", seeds, ", ".join(f"eval.{k}" for k in differ) or "not recorded", hint)
+        return None
+    try:
+        write_seed_aggregate(parent, [int(s) for s in seeds], [read_json(f) for f in files])
+    except (KeyError, TypeError, ValueError) as exc:     # seeds' metrics of other shapes (older code)
+        log.warning("%s: not re-aggregated over seeds %s (%s: %s); %s", parent / "metrics.json", seeds,
+                    type(exc).__name__, exc, hint)
+        return None
     log.info("re-aggregated %s over seeds %s", parent / "metrics.json", seeds)
     return parent / "metrics.json"
+
+
+def record_eval_settings(out: Path, cfg: DictConfig) -> None:
+    """run.json's ``eval`` := the settings of the evaluation just written (a rerun's "same settings"
+    message and the seeds' re-aggregation compare against the last evaluation, not the training's)."""
+    from omegaconf import OmegaConf
+
+    path = Path(out) / "run.json"
+    if path.is_file() and "eval" in cfg:
+        rec = read_json(path)
+        rec["eval"] = OmegaConf.to_container(cfg.eval, resolve=True)
+        save_json(path, rec)
 
 
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:
@@ -517,6 +542,7 @@ def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) ->
     save_json(out / "metrics.json", metrics)
     save_json(out / "timing.json", timing)
     log.info("L2 %.4f mm (median %.4f) on %d test meshes", metrics["l2_mm_mean"], metrics["l2_mm_median"], metrics["n_test"])
+    record_eval_settings(out, cfg)
     refresh_seed_aggregate(out, int(cfg.seed))
     return metrics
 

@@ -51,6 +51,7 @@ from benchmarks.evaluate import (
     out_dir,
     progress_enabled,
     score,
+    refresh_seed_aggregate,
     setup_run,
     write_seed_aggregate,
 )
@@ -226,10 +227,13 @@ def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData, erro
 # ------------------------------------------------------------------------------- training
 
 
-def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evaluate: bool = True) -> dict:
+def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evaluate: bool = True,
+          aggregate_parent: bool = True) -> dict:
     """Train (unless the method has nothing to train), evaluate, write metrics.json; return metrics.
     ``evaluate=False`` stops after training (checkpoints written): a parallel seed worker does that,
-    and the evaluation, inference timing included, runs afterwards alone (``train_seeds``)."""
+    and the evaluation, inference timing included, runs afterwards alone (``train_seeds``).
+    A seed of a multi-seed run trained or re-scored on its own refreshes the run's aggregate
+    (``evaluate.refresh_seed_aggregate``); ``train_seeds`` writes it itself (``aggregate_parent=False``)."""
     out = out_dir(cfg)
     fresh = _holds_only_logs(out)
     try:
@@ -247,10 +251,13 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
         return train_seeds(cfg, data, build_method)
     lock = _lock_run_dir(out)       # refused: the folder is the other process's, left as it is
     try:
-        return _train_locked(cfg, out, fresh, data, build_method, evaluate)
+        metrics = _train_locked(cfg, out, fresh, data, build_method, evaluate)
     finally:
         if lock is not None:
             os.close(lock)
+    if evaluate and aggregate_parent and "stopped" not in metrics and "stopped_after_epoch" not in metrics:
+        refresh_seed_aggregate(out, int(cfg.seed))
+    return metrics
 
 
 def _lock_run_dir(out: Path) -> int | None:
@@ -425,7 +432,7 @@ def _fit(model, data: RunData, cfg: DictConfig, device: torch.device, out: Path)
             )
         log.info("resuming from %s after epoch %d", last_path, state["epochs_done"])
         before = sorted(set(state["epoch_threads"]))
-        if before and before != [torch.get_num_threads()]:
+        if before and before != [torch.get_num_threads()] and state["epochs_done"] < epochs:   # epochs to train yet
             log.warning("resuming with %d thread(s) a run whose epochs so far trained with %s: torch splits reductions "
                         "by thread, so it will match neither uninterrupted run (set train.threads to resume alike)",
                         torch.get_num_threads(), before)
@@ -557,9 +564,19 @@ def train_seeds(cfg: DictConfig, data: RunData | None = None, build_method=None)
         stopped = train_seeds_in_parallel(cfg, seeds, out, workers)
         if stopped:
             return stopped
+    if data is None and build_method is None:   # loaded (its files verified) once for every seed
+        from benchmarks.rundata import load_run_data
+
+        fresh = _holds_only_logs(out)
+        try:
+            data = load_run_data(cfg)
+        except UserError:
+            if fresh:          # refused before any seed ran: no run-like folder left behind
+                _remove_run_dir(out, cfg)
+            raise
     per_seed = []
     for s in seeds:
-        m = train(seed_config(cfg, s, out), data, build_method)
+        m = train(seed_config(cfg, s, out), data, build_method, aggregate_parent=False)
         if "stopped_after_epoch" in m:
             return m
         per_seed.append(m)

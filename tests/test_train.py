@@ -196,7 +196,7 @@ def test_weight_decay_groups_exclude_named_parameters(data):
     assert len(groups[1]["params"]) == 1 and groups[1]["params"][0].shape == (data.n_vertices, 1)
 
 
-def test_multi_seed_reports_mean_and_ci(tmp_path, data):
+def test_multi_seed_reports_mean_and_ci(tmp_path, data, caplog):
     m = run(tmp_path, data, ["seeds=[2,3]", "train.epochs=1"])
     assert m["seeds"] == [2, 3]
     a = json.loads((tmp_path / "seed2" / "metrics.json").read_text())
@@ -205,15 +205,29 @@ def test_multi_seed_reports_mean_and_ci(tmp_path, data):
     assert m["l2_mm_mean_ci95"] > 0 and "test_set_inference_ci95_s" in m
     assert json.loads((tmp_path / "metrics.json").read_text())["seeds"] == [2, 3]
     assert m["n_test"] == a["n_test"] and isinstance(m["n_test"], int) and "n_test_ci95" not in m  # a shared count
-    # one seed re-scored with other settings: the run's aggregate follows (it kept the old numbers)
+    # one seed re-scored (as after a fix of the evaluation): the run's aggregate follows (it kept the old numbers)
     from benchmarks.evaluate import evaluate
-    e = evaluate(compose_cfg(BASE + ["train.epochs=1", "seed=3", "eval.dense_max_meshes=1"], out_dir=tmp_path / "seed3"),
-                 data=data, build_method=tiny_method)
-    assert e["dense_meshes"] == 1 != b["dense_meshes"]
+    stale = {**m, "l2_mm_mean": 999.0}
+    (tmp_path / "metrics.json").write_text(json.dumps(stale))
+    seed3 = BASE + ["train.epochs=1", "seed=3"]
+    evaluate(compose_cfg(seed3, out_dir=tmp_path / "seed3"), data=data, build_method=tiny_method)
     agg = json.loads((tmp_path / "metrics.json").read_text())
     assert agg["seeds"] == [2, 3] and agg["seed"] is None
-    assert agg["dense_l2_mm"] == pytest.approx((a["dense_l2_mm"] + e["dense_l2_mm"]) / 2)
-    assert agg["dense_l2_mm"] != pytest.approx(m["dense_l2_mm"])
+    assert agg["l2_mm_mean"] == pytest.approx(m["l2_mm_mean"])
+    # re-scored with other settings than the other seed: a mean over both would mean nothing, so it is left
+    # as it is, with a warning saying which setting differs
+    before = (tmp_path / "metrics.json").read_text()
+    with caplog.at_level("WARNING"):
+        e = evaluate(compose_cfg(seed3 + ["eval.dense_max_meshes=1"], out_dir=tmp_path / "seed3"),
+                     data=data, build_method=tiny_method)
+    assert e["dense_meshes"] == 1 != b["dense_meshes"]
+    assert (tmp_path / "metrics.json").read_text() == before
+    assert "not re-aggregated: seeds [2, 3] were last scored with different evaluation settings (eval.dense_max_meshes)" in caplog.text
+    # the same through train (a finished seed re-scored): once both seeds are scored alike it re-aggregates
+    run(tmp_path / "seed2", data, ["train.epochs=1", "seed=2", "eval.dense_max_meshes=1"])
+    agg = json.loads((tmp_path / "metrics.json").read_text())
+    assert agg["dense_meshes"] == 1 and agg["dense_l2_mm"] == pytest.approx(
+        (json.loads((tmp_path / "seed2/metrics.json").read_text())["dense_l2_mm"] + e["dense_l2_mm"]) / 2)
 
 
 def test_missing_prepared_data_names_the_build_command(tmp_path):
