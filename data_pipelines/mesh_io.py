@@ -10,6 +10,7 @@ import contextlib
 import hashlib
 import json
 import os
+import re
 import shutil
 import tempfile
 from pathlib import Path
@@ -304,7 +305,7 @@ def atomic_path(path: str | os.PathLike) -> Iterator[Path]:
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     _remove_stale_temporaries(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_temporary_prefix(path), suffix=".tmp", dir=path.parent)
     os.close(fd)
     tmp = Path(tmp)
     try:
@@ -337,7 +338,7 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
     if not os.access(path.parent, os.W_OK):
         raise UserError(f"{path.parent}: output folder is not writable")
     _remove_stale_temporaries(path)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{path.name}.{os.getpid()}.", suffix=".tmp", dir=path.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=_temporary_prefix(path), suffix=".tmp", dir=path.parent))
     try:
         yield tmp
         os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp creates 0700; give the usual folder mode
@@ -359,10 +360,32 @@ def atomic_dir(path: str | os.PathLike, *, allow_existing_empty: bool = True, ov
         raise
 
 
+def _host() -> str:
+    import socket
+
+    return re.sub(r"[^A-Za-z0-9-]", "-", socket.gethostname()) or "host"
+
+
+def _temporary_prefix(path: Path) -> str:
+    """``.<name>.<pid>.<host>.``: whose temporary it is — a process of this machine (``_remove_stale_temporaries``
+    tells a killed writer from a live one by its pid, and leaves other machines' alone: a run folder on a
+    shared file system is written from SLURM nodes too)."""
+    return f".{path.name}.{os.getpid()}.{_host()}."
+
+
 def _remove_stale_temporaries(path: Path) -> None:
-    """Remove ``.<name>.<pid>.*.tmp`` siblings of ``path`` whose writer process no longer runs."""
-    for tmp in path.parent.glob(f".{path.name}.*.tmp"):
-        pid = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+    """Remove ``.<name>.<pid>.<host>.*.tmp`` siblings of ``path`` (and older ``.<name>.<pid>.*.tmp``
+    folders) whose writer, a process of this machine, no longer runs."""
+    import glob
+
+    host = _host()
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        fields = tmp.name[len(path.name) + 2:].split(".")
+        pid = fields[0]
+        if len(fields) >= 4 and fields[1] != host:
+            continue        # another machine's writer: its process is not ours to look up
+        if len(fields) < 4 and not tmp.is_dir():
+            continue        # a file named before temporaries carried their host: whose, we cannot tell
         if not pid.isdigit() or int(pid) == os.getpid():
             continue
         try:

@@ -506,14 +506,21 @@ def test_a_killed_builds_temporary_is_removed_by_the_next_build(tmp_path):
     assert not stale.exists() and live.exists() and other.exists()
     assert sorted(p.name for p in tmp_path.iterdir() if not p.name.startswith(".")) == ["coma-full"]
     # the same for single files (atomic_path: checkpoints, metrics.json) a killed writer left
-    from data_pipelines.mesh_io import atomic_path
+    # (a temporary names its writer's pid and machine: another machine's, e.g. a SLURM node writing to the
+    # same shared folder, is never taken for a dead local writer)
+    from data_pipelines.mesh_io import _host, atomic_path
 
-    stale_f, live_f = tmp_path / f".metrics.json.{dead.pid}.q1.tmp", tmp_path / f".metrics.json.{os.getppid()}.q2.tmp"
-    for f in (stale_f, live_f):
+    here = _host()
+    stale_f, live_f = (tmp_path / f".metrics.json.{dead.pid}.{here}.q1.tmp",
+                       tmp_path / f".metrics.json.{os.getppid()}.{here}.q2.tmp")
+    remote_f = tmp_path / f".metrics.json.{dead.pid}.{here}x.q3.tmp"
+    for f in (stale_f, live_f, remote_f):
         f.write_bytes(b"{")
     with atomic_path(tmp_path / "metrics.json") as tmp:
+        assert tmp.name.startswith(f".metrics.json.{os.getpid()}.{here}.")
         tmp.write_text("{}")
-    assert not stale_f.exists() and live_f.exists() and (tmp_path / "metrics.json").read_text() == "{}"
+    assert not stale_f.exists() and live_f.exists() and remote_f.exists()
+    assert (tmp_path / "metrics.json").read_text() == "{}"
 
 
 @pytest.mark.parametrize("kind, nominal", [("face", 5023), ("body", 6890)])
