@@ -83,6 +83,7 @@ stages:
       deps:
         - benchmarks/stages/launch.py
         - benchmarks/layout.py
+        - benchmarks/__init__.py
         - benchmarks/params.py
         - benchmarks/rundata.py    # the rebuild hint of a missing prepared dataset
         - methods
@@ -95,6 +96,8 @@ stages:
         - data_pipelines/parameterize.py
         - data_pipelines/spherical.py
         - data_pipelines/holes.py
+        - data_pipelines/sources
+        - data_pipelines/synthetic
         - conf/dataset/${item}.yaml
         - conf/method
         - ${paths.data}/prepared/${item}-${dataset.size}
@@ -140,6 +143,14 @@ stages:
       - data_pipelines/hierarchy.py
       - data_pipelines/parameterize.py
       - data_pipelines/spherical.py
+      # loaded while the run reads its data: the source check (prepare, sources/), the synthetic
+      # generator (dense ground truth), what parameterize imports
+      - data_pipelines/prepare.py
+      - data_pipelines/splits.py
+      - data_pipelines/topology.py
+      - data_pipelines/holes.py
+      - data_pipelines/sources
+      - data_pipelines/synthetic
       - conf/dataset/${item.dataset}.yaml
       - conf/method/${item.method}.yaml
       - conf/task/reconstruction.yaml
@@ -184,6 +195,14 @@ stages:
       - data_pipelines/hierarchy.py
       - data_pipelines/parameterize.py
       - data_pipelines/spherical.py
+      # loaded while the run reads its data: the source check (prepare, sources/), the synthetic
+      # generator (dense ground truth), what parameterize imports
+      - data_pipelines/prepare.py
+      - data_pipelines/splits.py
+      - data_pipelines/topology.py
+      - data_pipelines/holes.py
+      - data_pipelines/sources
+      - data_pipelines/synthetic
       - conf/dataset/${item.dataset}.yaml
       - conf/method/${item.method}.yaml
       - conf/task/super_resolution.yaml
@@ -213,6 +232,11 @@ stages:
       - benchmarks/claims.py
       - benchmarks/curves.py
       - benchmarks/plots_compare.py
+      - benchmarks/sweep_guard.py
+      - benchmarks/__init__.py
+      - data_pipelines/errors.py
+      - data_pipelines/mesh_io.py
+      - methods                      # methods.budget's tolerance (the ‡ of an off-budget run)
       - data_pipelines/sampling.py   # the points the sampler draws (super-resolution table)
       - ${paths.data}/sphere
       - ${paths.data}/prepared

@@ -451,12 +451,27 @@ def test_queued_dvc_sweep_is_aggregated(fake_pipeline, tmp_path):
 
 METHOD_MODULES = "methods, methods.sis, methods.sis_local, methods.lsa_small, methods.feastnet, methods.tdeform, methods.bci"
 # what each stage's entry point imports at import time and loads while running (lazy imports included)
+# (train: what load_run_data imports while running — the source check, the sphere map and hierarchy
+# readers, the synthetic generator of the dense ground truth)
+RUN_DATA = ("benchmarks.rundata, data_pipelines.prepare, data_pipelines.parameterize, data_pipelines.hierarchy, "
+            "data_pipelines.sources.synthetic, data_pipelines.synthetic")
 STAGE_IMPORTS = {
-    "train_reconstruction": f"benchmarks.train, benchmarks.batches, benchmarks.fastpath, {METHOD_MODULES}",
-    "train_super_resolution": f"benchmarks.train, benchmarks.batches, benchmarks.fastpath, {METHOD_MODULES}",
+    "train_reconstruction": f"benchmarks.train, benchmarks.batches, benchmarks.fastpath, {METHOD_MODULES}, {RUN_DATA}",
+    "train_super_resolution": f"benchmarks.train, benchmarks.batches, benchmarks.fastpath, {METHOD_MODULES}, {RUN_DATA}",
     "count_params": f"benchmarks.params, methods.context, data_pipelines.prepared, data_pipelines.hierarchy, "
-                    f"data_pipelines.topology, data_pipelines.parameterize, {METHOD_MODULES}",
+                    f"data_pipelines.topology, data_pipelines.parameterize, data_pipelines.synthetic, {METHOD_MODULES}",
+    "report": "benchmarks.report, benchmarks.comparisons, benchmarks.claims, benchmarks.curves, benchmarks.plots_compare, "
+              "benchmarks.sweep_guard, data_pipelines.sampling, methods.budget",
 }
+
+
+def _has_code(path: Path) -> bool:
+    """A module with more than a docstring (an ``__init__.py`` that only names its package is no dependency)."""
+    import ast
+
+    body = ast.parse(path.read_text()).body
+    return any(not (isinstance(n, ast.Expr) and isinstance(getattr(n, "value", None), ast.Constant)) for n in body
+               if not isinstance(n, (ast.ImportFrom,)) or n.module != "__future__")
 
 
 @pytest.mark.parametrize("stage", sorted(STAGE_IMPORTS))
@@ -470,7 +485,7 @@ def test_stage_deps_cover_the_code_it_runs(stage):
     venv = REPO / ".venv"
     mine = sorted(str(Path(f).resolve().relative_to(REPO)) for f in json.loads(out) if Path(f).is_absolute()
                   and Path(f).resolve().is_relative_to(REPO) and not Path(f).resolve().is_relative_to(venv)
-                  and Path(f).name != "__init__.py" and Path(f).suffix == ".py")
+                  and Path(f).suffix == ".py" and (Path(f).name != "__init__.py" or _has_code(Path(f))))
     spec = yaml.safe_load((REPO / "dvc.yaml").read_text())["stages"][stage]
     deps = spec.get("do", spec)["deps"]                  # foreach stages keep theirs under `do`
     missing = [f for f in mine if not any(f == d or f.startswith(d.rstrip("/") + "/") for d in deps)]
