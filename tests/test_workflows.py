@@ -141,3 +141,29 @@ def test_ctrl_c_at_an_entry_point_is_one_line_and_exit_130(capsys):
     assert exc.value.code == 130
     err = capsys.readouterr().err
     assert err.startswith("interrupted: ") and "resumes a training run" in err and len(err.splitlines()) == 1
+
+
+def test_queue_wait_retries_a_failing_status_and_does_not_hang_without_workers(monkeypatch, capsys):
+    """`make queue` (`queue start --wait`): one failing `dvc queue status` is retried, not read as failed
+    experiments; tasks left Queued with no worker are an error after a while, not an endless wait."""
+    import types
+
+    from benchmarks.stages import queue as Q
+    from data_pipelines.errors import UserError
+
+    def reply(text, rc=0):
+        return types.SimpleNamespace(returncode=rc, stdout=text, stderr="" if rc == 0 else "boom")
+
+    head = "Task     Name    Created    Status\n"
+    replies = iter([reply("", 1), reply(head + "abcdef1  q-1  10:00 AM  Running\nWorker status: 1 active, 0 idle\n"),
+                    reply(head + "abcdef1  q-1  10:00 AM  Success\nWorker status: 0 active, 0 idle\n")])
+    monkeypatch.setattr(Q, "_dvc", lambda *a: next(replies))
+    assert Q.wait_for({"abcdef1"}, poll_s=0) == 0
+    assert "queue: 1 of 1 experiment(s) succeeded" in capsys.readouterr().out
+    stuck = reply(head + "abcdef1  q-1  10:00 AM  Queued\nWorker status: 0 active, 0 idle\n")
+    monkeypatch.setattr(Q, "_dvc", lambda *a: stuck)
+    with pytest.raises(UserError, match=r"1 task\(s\) still Queued and no worker for"):
+        Q.wait_for({"abcdef1"}, poll_s=0.01, idle_s=0.05)
+    monkeypatch.setattr(Q, "_dvc", lambda *a: reply("", 1))
+    with pytest.raises(UserError, match="dvc queue status failed 3 times in a row"):
+        Q.wait_for({"abcdef1"}, poll_s=0)

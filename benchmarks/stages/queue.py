@@ -53,14 +53,43 @@ def pending(status: str) -> set[str]:
     return {t for t, (_, state) in tasks(status).items() if state in ("Queued", "Running")}
 
 
-def wait_for(task_ids: set[str], poll_s: float = 5.0) -> int:
-    """Wait until none of ``task_ids`` is queued or running; one line per failed one; 1 if any failed."""
-    while True:
-        out = _dvc("queue", "status")
-        status = tasks(out.stdout + out.stderr)
-        if not any(status.get(t, ("", ""))[1] in ("Queued", "Running") for t in task_ids):
-            break
-        time.sleep(poll_s)
+def wait_for(task_ids: set[str], poll_s: float = 5.0, idle_s: float = WAIT_S) -> int:
+    """Wait until none of ``task_ids`` is queued or running; one line per failed one; 1 if any failed.
+
+    A failing ``dvc queue status`` is retried (three in a row are an error, never read as "failed");
+    tasks left ``Queued`` with no worker for ``idle_s`` (the workers died) are an error, not a hang."""
+    failures, idle_since = 0, None
+    try:
+        while True:
+            out = _dvc("queue", "status")
+            if out.returncode != 0:
+                failures += 1
+                if failures >= 3:
+                    raise UserError(f"dvc queue status failed {failures} times in a row: "
+                                    f"{(out.stderr or out.stdout).strip().splitlines()[-1:]}; the experiments may "
+                                    "still run: `dvc queue status`")
+                time.sleep(poll_s)
+                continue
+            failures = 0
+            text = out.stdout + out.stderr
+            status = tasks(text)
+            states = [status.get(t, ("", ""))[1] for t in task_ids]
+            if not any(s in ("Queued", "Running") for s in states):
+                break
+            workers, _ = workers_and_queued(text)
+            if workers or "Running" in states:
+                idle_since = None
+            elif idle_since is None:
+                idle_since = time.monotonic()
+            elif time.monotonic() - idle_since > idle_s:
+                raise UserError(f"dvc queue: {states.count('Queued')} task(s) still Queued and no worker for "
+                                f"{idle_s:.0f} s (the workers ended?); `dvc queue status`, `dvc queue logs <task>`, "
+                                f"then `{WRAPPER}` again")
+            time.sleep(poll_s)
+    except KeyboardInterrupt:
+        print("interrupted: the queued experiments go on in the background (`dvc queue status`; "
+              "`dvc queue kill <task>` stops one)", file=sys.stderr)
+        sys.exit(130)
     ended = {t: status.get(t, ("?", "gone")) for t in sorted(task_ids)}
     failed = sorted((name, t) for t, (name, state) in ended.items() if state != "Success")
     for name, t in failed:
