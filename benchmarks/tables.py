@@ -391,9 +391,7 @@ def profile_label(df: pd.DataFrame) -> str:
     profiles = sorted({p for p in df.get("profile", pd.Series(dtype=str)).dropna() if p})
     prof = f"{profiles[0]} profile" if len(profiles) == 1 else (
         f"mixed profiles ({', '.join(profiles)})" if profiles else "unknown profile")
-    # the runs say which data they saw (metrics.json `data`); older runs without it: by dataset name
-    kinds = {str(k) for k in df["data"].dropna()} if "data" in df else set()
-    kinds = kinds or {"procedural" if str(d).startswith("synth_") else "real" for d in df["dataset"].unique()}
+    kinds = {"procedural" if str(d).startswith("synth_") else "real" for d in df["dataset"].unique()}
     return f"{prof}, {' and '.join(sorted(kinds, reverse=True))} data"
 
 

@@ -306,8 +306,7 @@ def test_profile_label_names_the_data_the_runs_saw():
     """A report over procedural and real runs says both (it said `real data` for the procedural ones too)."""
     from benchmarks.tables import profile_label
 
-    both = pd.DataFrame({"profile": ["quick"] * 3, "dataset": ["synth_face", "coma", "coma"],
-                         "data": ["procedural", "real", "real"]})
+    both = pd.DataFrame({"profile": ["quick"] * 3, "dataset": ["synth_face", "coma", "coma"]})
     assert profile_label(both) == "quick profile, real and procedural data"
     assert profile_label(both[:1]) == "quick profile, procedural data"
     assert profile_label(pd.DataFrame({"profile": ["paper"], "dataset": ["dfaust"]})) == "paper profile, real data"
