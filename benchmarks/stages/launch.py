@@ -603,7 +603,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         shutil.rmtree(published_dir(item, cfg), ignore_errors=True)
         print(f"launch: training in {work / leaf} (moved to {out} when it ends)", flush=True)
     print("+ " + " ".join(shlex.quote(c) for c in ["python", *cmd[1:]]), flush=True)
-    rc = subprocess.call(cmd)
+    with subprocess.Popen(cmd) as child:
+        try:
+            rc = child.wait()
+        except KeyboardInterrupt:    # Ctrl-C reached the child too: its `interrupted:` line is the one
+            rc = child.wait()
+            return rc if rc else 130
     if rc != 0:
         return rc
     if args.stage == "train":
