@@ -27,7 +27,11 @@ from benchmarks import paper
 from benchmarks.comparisons import A_BETTER, B_BETTER, NO_DIFF, RECONSTRUCTION, SR_POINTS, SUPER_RESOLUTION, CompareConfig
 
 REPRODUCED, CONTRADICTED = "reproduced", "contradicted"
-DATASETS = ("synth_face", "synth_body")
+# a claim names the paper's datasets; our datasets answer for them by paper.paper_dataset (the procedural
+# stand-ins synth_face / synth_body, or the real loaders coma / dfaust: whichever the comparisons hold)
+FACE, BODY = "COMA", "DFAUST"
+DATASETS = (FACE, BODY)
+STAND_IN = {v: k for k, v in paper.PAPER_DATASET.items()}    # named in "missing" when neither is there
 COLUMNS = ["claim", "verdict", "statistics", "profile", "seeds", "converged", "evidence", "paper", "statement"]
 
 
@@ -59,13 +63,13 @@ CLAIMS: tuple[Claim, ...] = (
           RECONSTRUCTION, "l2_mm", "sis", ("tdeform",), DATASETS, A_BETTER),
     Claim("C2", "reconstruction: on the face dataset SIS has lower L2 than FeaStNet",
           f"Table I: COMA {_paper_l2('COMA', 'sis', 'feastnet')} mm (SIS vs FeaStNet)",
-          RECONSTRUCTION, "l2_mm", "sis", ("feastnet",), ("synth_face",), A_BETTER),
+          RECONSTRUCTION, "l2_mm", "sis", ("feastnet",), (FACE,), A_BETTER),
     Claim("C3", "reconstruction: on the face dataset SIS is on par with LSA-small",
           f"Table I: COMA {_paper_l2('COMA', 'sis', 'lsa_small')} mm (SIS vs LSA-small)",
-          RECONSTRUCTION, "l2_mm", "sis", ("lsa_small",), ("synth_face",), "on par"),
+          RECONSTRUCTION, "l2_mm", "sis", ("lsa_small",), (FACE,), "on par"),
     Claim("C4", "reconstruction: on the body dataset SIS is worse than LSA-small and FeaStNet",
           f"Table I: DFAUST {_paper_l2('DFAUST', 'sis', 'lsa_small', 'feastnet')} mm (SIS vs LSA-small / FeaStNet)",
-          RECONSTRUCTION, "l2_mm", "sis", ("lsa_small", "feastnet"), ("synth_body",), B_BETTER),
+          RECONSTRUCTION, "l2_mm", "sis", ("lsa_small", "feastnet"), (BODY,), B_BETTER),
     Claim("C5", "timing: SIS infers the test set fastest of the four",
           f"Table I (RTX 2080Ti): COMA {_paper_time('COMA')}; DFAUST {_paper_time('DFAUST')}",
           RECONSTRUCTION, "time_s", "sis", ("lsa_small", "feastnet", "tdeform"), DATASETS, A_BETTER),
@@ -124,11 +128,14 @@ def claims_frame(comparisons: pd.DataFrame, cfg: CompareConfig = CompareConfig()
                  claims: Sequence[Claim] = CLAIMS) -> pd.DataFrame:
     """One row per claim (see the module docstring and ``COLUMNS``)."""
     out = []
+    paper_of = {d: paper.paper_dataset(str(d)) for d in comparisons["dataset"].unique()}
     for c in claims:
+        ours = [d for d, pds in paper_of.items() if pds in c.datasets]
         sel = comparisons[(comparisons["task"] == c.task) & (comparisons["metric"] == c.metric)
                           & (comparisons["a"] == c.a) & comparisons["b"].isin(c.bs)
-                          & comparisons["dataset"].isin(c.datasets)]
-        needed = [(ds, b, p) for ds in c.datasets for b in c.bs for p in (c.points or ("",))]
+                          & comparisons["dataset"].isin(ours)]
+        answering = [d for pds in c.datasets for d in ([d for d in ours if paper_of[d] == pds] or [STAND_IN[pds]])]
+        needed = [(ds, b, p) for ds in answering for b in c.bs for p in (c.points or ("",))]
         have = {(r.dataset, r.b, str(r.points)) for r in sel.itertuples()}
         missing = [f"{ds}/{b}{'@' + p if p else ''}" for ds, b, p in needed if (ds, b, p) not in have]
         profiles = sorted({p for p in sel["profile"] if p})
@@ -168,7 +175,22 @@ def claims_frame(comparisons: pd.DataFrame, cfg: CompareConfig = CompareConfig()
     return pd.DataFrame(out, columns=COLUMNS)
 
 
-def write_claims(df: pd.DataFrame, out_root: Path, cfg: CompareConfig = CompareConfig()) -> list[Path]:
+def data_sentence(datasets: Sequence[str]) -> str:
+    """What our data are, for the claims' header: procedural stand-ins, the real datasets, or both."""
+    procedural = [d for d in datasets if d in paper.PAPER_DATASET]
+    real = [d for d in datasets if d in paper.REAL_DATASET]
+    parts = []
+    if procedural:
+        parts.append("procedural stand-ins (" + ", ".join(f"{d} ↔ {paper.PAPER_DATASET[d]}" for d in procedural)
+                     + "; the paper's evidence is on the real datasets)")
+    if real:
+        parts.append("the paper's datasets themselves (" + ", ".join(f"{d} = {paper.REAL_DATASET[d]}" for d in real)
+                     + ", with our split, profile and hardware)")
+    return ("Our data: " + " and ".join(parts) + ".") if parts else "No dataset of the paper among the runs."
+
+
+def write_claims(df: pd.DataFrame, out_root: Path, cfg: CompareConfig = CompareConfig(),
+                 datasets: Sequence[str] = ("synth_face", "synth_body")) -> list[Path]:
     """results/claims.csv and results/claims.md (generated from the comparisons table, never by hand)."""
     from benchmarks.tables import _write_text, markdown_table, write_csv
 
@@ -181,8 +203,7 @@ def write_claims(df: pd.DataFrame, out_root: Path, cfg: CompareConfig = CompareC
         f"significantly, and `inconclusive: <why>` otherwise — also when there are fewer than {cfg.min_seeds} "
         "seeds (`single seed`) or a run it rests on was still improving (`not converged`). The `statistics` "
         "column says what the comparisons alone show. \"On par\" = not significant and within "
-        f"±{100 * cfg.on_par_rel:g} % of the pair's mean L2. Our data are procedural (synth_face ↔ COMA, "
-        "synth_body ↔ DFAUST); the paper's evidence is on the real datasets.\n",
+        f"±{100 * cfg.on_par_rel:g} % of the pair's mean L2. {data_sentence(datasets)}\n",
     ]
     rows = [[r.claim, r.statement, r.verdict, r.statistics, r.profile, r.seeds, r.converged, r.evidence, r.paper]
             for r in df.itertuples()]

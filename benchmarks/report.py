@@ -534,7 +534,8 @@ def report_comparisons(runs: Sequence[Run], out_root: Path, cfg, published: Mapp
     for side in ("a", "b"):
         comp[f"{side}_published"] = [(published or {}).get(str(x), "") for x in comp[f"{side}_run"]]
     written = comparisons.write_comparisons(comp, Path(out_root) / "tables", cfg)
-    written += claims.write_claims(claims.claims_frame(comp, cfg), out_root, cfg)
+    written += claims.write_claims(claims.claims_frame(comp, cfg), out_root, cfg,
+                                   datasets=list(dict.fromkeys(comp["dataset"])) if len(comp) else [])
     lc = []
     for rec in records:
         dirs = [Path(rec.path) / f"seed{s}" for s in rec.seeds] if rec.metrics.get("seeds") else [Path(rec.path)]

@@ -222,7 +222,10 @@ def load_run_data(cfg: DictConfig) -> RunData:
     check_prepared_matches(getattr(prep, "manifest", {}) or {}, cfg, prepared_dir)
     from data_pipelines.prepare import check_source_matches
 
-    check_source_matches(prep, cfg.dataset, prepared_dir, _build_hint("prepare", cfg))
+    # DVC does not hash the downloads: after a change in place, a plain `dvc repro` rebuilds nothing
+    source_hint = _build_hint("prepare", cfg).replace(
+        "(or `dvc repro`)", f"(or `dvc repro -f -s prepare@{cfg.dataset.name}`: DVC does not hash the downloads)")
+    check_source_matches(prep, cfg.dataset, prepared_dir, source_hint)
     V = np.asarray(prep.template_V, dtype=np.float64)
     sph = load_sphere(sphere_dir)
     check_sphere_map_matches(sph, cfg, sphere_dir, V, prep.F, getattr(prep, "labels", None), prepared_dir)

@@ -255,6 +255,11 @@ def split_parts(V, F, labels=None, names: Sequence[str] | Mapping[int, str] | No
     fp_sorted = face_part[order]
     vorder = np.argsort(vertex_part, kind="stable")
     vp_sorted = vertex_part[vorder]
+    if names is not None and not isinstance(names, Mapping) and len(names) != int(part_ids.max()) + 1:
+        # e.g. SMPL's 10 names given for labels prepare already merged into 6: the legs would be called hands
+        raise UserError(f"{where}: part_names has {len(names)} names for {'labels' if labels is not None else 'components'} "
+                        f"0..{int(part_ids.max())} ({len(part_ids)} parts); give one name per part (the prepared "
+                        "dataset's are manifest.json's part_names)")
     parts = []
     for pid in part_ids:
         lo, hi = np.searchsorted(fp_sorted, [pid, pid + 1])

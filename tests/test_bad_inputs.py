@@ -511,7 +511,7 @@ CASES: dict[str, Case] = {
     "train_on_other_download": Case("train (COMA)", "dataset.root naming another download than the data was prepared from",
         case_train_on_other_coma, r"dataset\.root=.*other: not the data .*coma-full was prepared from \(8 sequences, "
                                   r"prepared from 6; new \['FaceTalk_170809_00138_TA/.*; build it with `python -m "
-                                  r"data_pipelines\.prepare dataset=coma .*` \(or `dvc repro`\) into another paths\.data, "
+                                  r"data_pipelines\.prepare dataset=coma .*` \(or `dvc repro -f -s prepare@coma`: DVC does not hash the downloads\) into another paths\.data, "
                                   r"or point dataset\.root at the data it was prepared from"),
     "mistyped_key": Case("any entry point (CLI)", "train.epoch=1 (the key is train.epochs)",
         lambda t: case_override(t, "train.epoch=1"),

@@ -193,11 +193,11 @@ def test_load_run_reads_seed_folders(tmp_path):
 
 
 # ---------------------------------------------------------------------------------------- claims
-def _frame(verdicts_by_pair, n_seeds=2, converged_=True, rel=-0.2):
+def _frame(verdicts_by_pair, n_seeds=2, converged_=True, rel=-0.2, datasets=("synth_face", "synth_body")):
     """A comparisons frame with the given verdict for every (task, metric, a, b) pair and dataset."""
     rows = []
     for (task, metric, a, b), v in verdicts_by_pair.items():
-        for ds in C.DATASETS:
+        for ds in datasets:
             for p in (K.SR_POINTS if task == K.SUPER_RESOLUTION else ("",)):
                 d = {K.A_BETTER: -1.0, K.B_BETTER: 1.0, K.NO_DIFF: 0.0}[v]
                 rows.append({"dataset": ds, "task": task, "metric": metric, "points": p, "a": a, "b": b,
@@ -238,6 +238,13 @@ def test_claims_reproduced_contradicted_and_gated():
     # a missing pair
     part = df[~((df.b == "sis_wo_fusion") & (df.dataset == "synth_body"))]
     assert "missing comparisons (synth_body/sis_wo_fusion@500" in C.claims_frame(part, CFG).set_index("claim").loc["C7", "verdict"]
+    # the real datasets answer for the paper's as the stand-ins do (the claims named synth_* only: every
+    # claim read "missing" on a COMA + DFAUST report)
+    real = C.claims_frame(_frame(PAPER_SAYS, datasets=("coma", "dfaust")), CFG).set_index("claim")
+    assert real["verdict"].to_dict() == out["verdict"].to_dict()
+    assert "coma: SIS − FeaStNet" in real.loc["C2", "evidence"] and "dfaust" not in real.loc["C2", "evidence"]
+    assert C.data_sentence(["coma", "dfaust"]).startswith("Our data: the paper's datasets themselves (coma = COMA")
+    assert "synth_face ↔ COMA" in C.data_sentence(["synth_face", "dfaust"]) and "dfaust = DFAUST" in C.data_sentence(["synth_face", "dfaust"])
     # a claim none of whose runs exist (the reference variant trains no LSA-small): nothing converged or not
     sr_only = C.claims_frame(df[df.task == K.SUPER_RESOLUTION], CFG).set_index("claim")
     assert sr_only.loc["C1", "converged"] == "n/a (no runs)" and sr_only.loc["C1", "evidence"] == "no runs"

@@ -54,6 +54,12 @@ def test_labels_split_opens_loops():
     # faces straddling the two labels belong to no part
     inside = np.concatenate([p.template_faces for p in parts])
     assert len(inside) < len(F)
+    # names as a list: one per label 0..max (SMPL's 10 names given for labels already merged into 2 … 6 parts
+    # named the legs after hands)
+    two = np.where(V[:, 2] > 0.1, 1, 0).astype(np.int64)
+    assert [p.name for p in split_parts(V, F, labels=two, names=["bottom", "top"])] == ["bottom", "top"]
+    with pytest.raises(UserError, match=r"part_names has 3 names for labels 0\.\.1 \(2 parts\); give one name per part"):
+        split_parts(V, F, labels=two, names=["bottom", "top", "left_hand"])
 
 
 def test_boundary_loop_follows_half_edges():
