@@ -485,8 +485,16 @@ def refresh_seed_aggregate(out: Path, seed: int) -> Path | None:
         log.warning("%s: not re-aggregated over seeds %s (%s missing); %s", parent / "metrics.json", seeds,
                     ", ".join(missing), hint)
         return None
-    # the seeds' last evaluation settings (run.json `eval`): a mean over seeds scored differently means nothing
-    evals = [(read_json(f.parent / "run.json") if (f.parent / "run.json").is_file() else {}).get("eval") for f in files]
+    # the seeds' last evaluation settings (run.json `eval`): a mean over seeds scored differently means nothing;
+    # a seed whose run.json is not `finished` (killed while training or being scored) holds the settings of
+    # an evaluation its metrics.json may not have
+    recs = [read_json(f.parent / "run.json") if (f.parent / "run.json").is_file() else {} for f in files]
+    unfinished = [int(s) for s, r in zip(seeds, recs) if r.get("status") != "finished"]
+    if unfinished:
+        log.warning("%s: not re-aggregated: seed(s) %s not finished (run.json status); %s", parent / "metrics.json",
+                    unfinished, hint)
+        return None
+    evals = [r.get("eval") for r in recs]
     if any(e is None for e in evals) or any(e != evals[0] for e in evals):
         differ = sorted({k for e in evals if e for k in e if any((x or {}).get(k) != e.get(k) for x in evals)})
         log.warning("%s: not re-aggregated: seeds %s were last scored with different evaluation settings (%s); %s",

@@ -223,6 +223,13 @@ def test_multi_seed_reports_mean_and_ci(tmp_path, data, caplog):
     assert e["dense_meshes"] == 1 != b["dense_meshes"]
     assert (tmp_path / "metrics.json").read_text() == before
     assert "not re-aggregated: seeds [2, 3] were last scored with different evaluation settings (eval.dense_max_meshes)" in caplog.text
+    # a seed killed while being trained or scored (run.json `running`): its settings may not be its metrics'
+    rec = json.loads((tmp_path / "seed2/run.json").read_text())
+    (tmp_path / "seed2/run.json").write_text(json.dumps({**rec, "status": "running"}))
+    with caplog.at_level("WARNING"):
+        evaluate(compose_cfg(seed3 + ["eval.dense_max_meshes=1"], out_dir=tmp_path / "seed3"), data=data, build_method=tiny_method)
+    assert "not re-aggregated: seed(s) [2] not finished" in caplog.text and (tmp_path / "metrics.json").read_text() == before
+    (tmp_path / "seed2/run.json").write_text(json.dumps(rec))
     # the same through train (a finished seed re-scored): once both seeds are scored alike it re-aggregates
     run(tmp_path / "seed2", data, ["train.epochs=1", "seed=2", "eval.dense_max_meshes=1"])
     agg = json.loads((tmp_path / "metrics.json").read_text())
