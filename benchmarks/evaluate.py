@@ -510,16 +510,19 @@ def refresh_seed_aggregate(out: Path, seed: int) -> Path | None:
     return parent / "metrics.json"
 
 
+def eval_config(cfg: DictConfig) -> dict:
+    """The run's ``eval`` settings as plain data (run.json's record of them)."""
+    from omegaconf import OmegaConf
+
+    return OmegaConf.to_container(cfg.eval, resolve=True) if "eval" in cfg else {}
+
+
 def record_eval_settings(out: Path, cfg: DictConfig) -> None:
     """run.json's ``eval`` := the settings of the evaluation just written (a rerun's "same settings"
     message and the seeds' re-aggregation compare against the last evaluation, not the training's)."""
-    from omegaconf import OmegaConf
-
     path = Path(out) / "run.json"
     if path.is_file() and "eval" in cfg:
-        rec = read_json(path)
-        rec["eval"] = OmegaConf.to_container(cfg.eval, resolve=True)
-        save_json(path, rec)
+        save_json(path, {**read_json(path), "eval": eval_config(cfg)})
 
 
 def evaluate(cfg: DictConfig, data: RunData | None = None, build_method=None) -> dict:

@@ -102,11 +102,11 @@ def build_commands(cfg: DictConfig) -> dict[str, str]:
     }
 
 
-def _build_hint(stage: str, cfg: DictConfig) -> str:
+def _build_hint(stage: str, cfg: DictConfig, dvc: str = "`dvc repro`") -> str:
     cmds = build_commands(cfg)
     order = list(cmds)
     steps = " && ".join(cmds[s] for s in order[order.index(stage):] if s == stage or stage == "prepare")
-    return f"build it with `{steps}` (or `dvc repro`)"
+    return f"build it with `{steps}` (or {dvc})"
 
 
 def _need_dir(path: str, what: str, stage: str, cfg: DictConfig) -> None:
@@ -223,8 +223,8 @@ def load_run_data(cfg: DictConfig) -> RunData:
     from data_pipelines.prepare import check_source_matches
 
     # DVC does not hash the downloads: after a change in place, a plain `dvc repro` rebuilds nothing
-    source_hint = _build_hint("prepare", cfg).replace(
-        "(or `dvc repro`)", f"(or `dvc repro -f -s prepare@{cfg.dataset.name}`: DVC does not hash the downloads)")
+    source_hint = _build_hint("prepare", cfg, f"`dvc repro -f -s prepare@{cfg.dataset.name}`: DVC does not hash "
+                                               "the downloads")
     check_source_matches(prep, cfg.dataset, prepared_dir, source_hint)
     V = np.asarray(prep.template_V, dtype=np.float64)
     sph = load_sphere(sphere_dir)

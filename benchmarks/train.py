@@ -45,6 +45,7 @@ from benchmarks.evaluate import (
     attach_log_file,
     check_fingerprint,
     data_identity,
+    eval_config,
     evaluate_model,
     is_trainable,
     labels,
@@ -173,7 +174,7 @@ def _check_run_dir(out: Path, cfg: DictConfig) -> None:
                 "choose another hydra.run.dir (hydra.sweep.dir for a -m sweep; or out_dir) or delete that folder"
             )
         if prev.get("status") == "finished":
-            changed = config_diff({"eval": prev.get("eval", {})}, {"eval": _eval_config(cfg)})
+            changed = config_diff({"eval": prev.get("eval", {})}, {"eval": eval_config(cfg)})
             settings = (f" with changed settings ({'; '.join(d.replace('(checkpoint)', '(before)') for d in changed)})"
                         if changed else " (same settings)")
             done = _finished_epochs(out)
@@ -210,15 +211,11 @@ def _finished_epochs(out: Path) -> int | None:
     return int(n) if isinstance(n, (int, float)) else None
 
 
-def _eval_config(cfg: DictConfig) -> dict:
-    return OmegaConf.to_container(cfg.eval, resolve=True) if "eval" in cfg else {}
-
-
 def _write_run_json(out: Path, cfg: DictConfig, status: str, data: RunData, error: str | None = None) -> None:
     """run.json: the run's fingerprint and ``status`` — running (or killed: resumable), finished, or
     failed (``error`` says why; a run of another config may replace it, see ``_check_run_dir``)."""
     rec = {"fingerprint": fingerprint(cfg), "status": status, "config": config_for_fingerprint(cfg),
-           "data": data_identity(data), "eval": _eval_config(cfg)}
+           "data": data_identity(data), "eval": eval_config(cfg)}
     if error is not None:
         rec["error"] = (error.splitlines() or [""])[0][:500]     # the first line, as the error line shows it
     save_json(out / "run.json", rec)
@@ -255,7 +252,7 @@ def train(cfg: DictConfig, data: RunData | None = None, build_method=None, evalu
     finally:
         if lock is not None:
             os.close(lock)
-    if evaluate and aggregate_parent and "stopped" not in metrics and "stopped_after_epoch" not in metrics:
+    if evaluate and aggregate_parent and "stopped_after_epoch" not in metrics:
         refresh_seed_aggregate(out, int(cfg.seed))
     return metrics
 
@@ -335,7 +332,7 @@ def _train_and_evaluate(model, data: RunData, cfg: DictConfig, device, ctx, out:
             "steps_trained": info["steps_done"],
             "best_epoch": info["best_epoch"],
             "val_l2_mm": info["best_val"],
-            "converged": converged_from_config(info["history"], _eval_config(cfg)),   # issue 10 (benchmarks/curves.py)
+            "converged": converged_from_config(info["history"], eval_config(cfg)),   # issue 10 (benchmarks/curves.py)
             "checkpoint": which if path.is_file() else "final",
             "train_s": info["train_s"],
         }

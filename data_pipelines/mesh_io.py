@@ -243,13 +243,13 @@ def check_mesh_arrays(V: np.ndarray, F: np.ndarray, where: str) -> None:
 
 
 def repeated_vertex_faces(F: np.ndarray) -> np.ndarray:
-    """Rows of F that name a vertex twice (e.g. OBJ ``f 1 1 3``): no triangle, no normal."""
+    """(#F,) bool: faces that name a vertex twice (e.g. OBJ ``f 1 1 3``): no triangle, no normal."""
     F = np.asarray(F)
-    return np.flatnonzero((F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2]))
+    return (F[:, 0] == F[:, 1]) | (F[:, 1] == F[:, 2]) | (F[:, 0] == F[:, 2])
 
 
 def check_no_repeated_vertex_faces(F: np.ndarray, where: str) -> None:
-    deg = repeated_vertex_faces(F)
+    deg = np.flatnonzero(repeated_vertex_faces(F))
     if len(deg):
         raise UserError(f"{where}: field 'face' has {len(deg)} faces with a repeated vertex, first face {int(deg[0])}")
 

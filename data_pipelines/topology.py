@@ -46,8 +46,7 @@ _ids = id_list
 
 def _degenerate_faces(V: np.ndarray, F: np.ndarray) -> np.ndarray:
     """Faces with a repeated vertex or (numerically) zero area, relative to the mean edge length."""
-    rep = np.zeros(len(F), dtype=bool)
-    rep[repeated_vertex_faces(F)] = True
+    rep = repeated_vertex_faces(F)
     a, b, c = V[F[:, 0]], V[F[:, 1]], V[F[:, 2]]
     dbl = np.linalg.norm(np.cross(b - a, c - a), axis=1)
     e2 = np.maximum.reduce([((b - a) ** 2).sum(1), ((c - b) ** 2).sum(1), ((a - c) ** 2).sum(1)])
